@@ -1,0 +1,209 @@
+r"""The PRDC loss: TD3+BC with the behaviour-cloning target replaced by a dataset neighbour."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torchrl.objectives import TD3BCLoss
+
+__all__ = ["PRDCLoss", "NeighborSearch"]
+
+
+class NeighborSearch(Protocol):
+    """Anything with :meth:`NearestNeighborTransform.query`'s signature and output.
+
+    ``query`` returns a TensorDict whose ``tensor_keys.action`` and
+    ``tensor_keys.distance`` entries hold the neighbour action and the distance.
+    """
+
+    tensor_keys: object
+
+    def query(self, observation: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
+        ...
+
+
+class PRDCLoss(TD3BCLoss):
+    r"""PRDC loss (Ran et al., ICML 2023): TD3+BC whose BC target is the dataset neighbour.
+
+    The critic loss is exactly :class:`~torchrl.objectives.TD3BCLoss`'s (twin Q,
+    target policy smoothing with clipped noise). Only the actor loss changes: for
+    each state :math:`s` of the batch, :math:`\hat a` is the action of the dataset
+    pair nearest to :math:`(\beta z(s)) \oplus \pi(s)` and
+
+    .. math::
+
+        \mathcal{L}_\pi = -\lambda\, Q_1(s, \pi(s)) + \|\pi(s) - \hat a\|^2,
+        \qquad \lambda = \frac{\alpha}{\operatorname{mean}|Q_1(s, \pi(s))|}
+        \text{ (detached)}.
+
+    The search runs on :math:`\pi(s)` without gradient; the gradient flows through
+    :math:`\pi(s)` only. :math:`\hat a` comes from the batch when it already holds
+    ``tensor_keys.nn_action`` (written by a
+    :class:`~prdc_torchrl.NearestNeighborTransform` given the policy, or by the
+    trainer), and otherwise from ``neighbors.query``.
+
+    Delayed updates: like :class:`~torchrl.objectives.TD3BCLoss`, ``forward`` returns
+    both losses every call. The official algorithm steps the critic every call and the
+    actor and the targets (:class:`~torchrl.objectives.SoftUpdate`, ``tau=0.005``)
+    every ``policy_freq = 2`` calls. TorchRL's
+    :class:`~torchrl.trainers.algorithms.td3.TD3OptimizationStepper` cannot drive this
+    loss as is: it calls ``value_loss`` (this family names it ``qvalue_loss``) and its
+    target-updater hook runs after every critic step rather than after each actor
+    step. :class:`~prdc_torchrl.PRDCOptimizationStepper` does both as the official
+    code does.
+
+    Args:
+        actor_network (TensorDictModule): the deterministic actor; it reads the
+            observation and writes ``tensor_keys.action``.
+        qvalue_network (TensorDictModule): the Q network, duplicated
+            ``num_qvalue_nets`` times; it writes ``tensor_keys.state_action_value``.
+
+    Keyword Args:
+        neighbors (NeighborSearch, optional): the search, usually the
+            :class:`~prdc_torchrl.NearestNeighborTransform` attached to the dataset's
+            replay buffer. It may be omitted only when every batch carries
+            ``tensor_keys.nn_action``. A transform passed here is part of this module's
+            ``state_dict`` (its beta, normaliser, backend and k).
+        **kwargs: every other keyword argument of
+            :class:`~torchrl.objectives.TD3BCLoss` (``bounds`` or ``action_spec``,
+            ``alpha``, ``policy_noise``, ``noise_clip``, ``loss_function``, ...).
+            TorchRL's default ``loss_function`` is ``"smooth_l1"``; the official
+            critic loss is ``"l2"``.
+
+    Examples:
+        >>> from torch import nn
+        >>> from tensordict.nn import TensorDictModule
+        >>> from torchrl.objectives import SoftUpdate
+        >>> from prdc_torchrl import NearestNeighborTransform
+        >>> class Critic(nn.Module):
+        ...     def __init__(self):
+        ...         super().__init__()
+        ...         self.net = nn.Linear(3, 1)
+        ...     def forward(self, observation, action):
+        ...         return self.net(torch.cat([observation, action], -1))
+        >>> actor = TensorDictModule(
+        ...     nn.Sequential(nn.Linear(2, 1), nn.Tanh()), ["observation"], ["action"]
+        ... )
+        >>> critic = TensorDictModule(
+        ...     Critic(), ["observation", "action"], ["state_action_value"]
+        ... )
+        >>> data = TensorDict(
+        ...     observation=torch.randn(8, 2), action=torch.rand(8, 1) * 2 - 1,
+        ...     next=TensorDict(observation=torch.randn(8, 2), reward=torch.ones(8, 1),
+        ...         done=torch.zeros(8, 1, dtype=torch.bool),
+        ...         terminated=torch.zeros(8, 1, dtype=torch.bool), batch_size=[8]),
+        ...     batch_size=[8],
+        ... )
+        >>> neighbors = NearestNeighborTransform(beta=2.0).build(data)
+        >>> loss = PRDCLoss(actor, critic, neighbors=neighbors, bounds=(-1.0, 1.0),
+        ...                 loss_function="l2")
+        >>> target_updater = SoftUpdate(loss, tau=0.005)
+        >>> out = loss(data)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_actor', 'loss_qvalue']
+    """
+
+    @dataclass
+    class _AcceptedKeys(TD3BCLoss._AcceptedKeys):
+        """Maintains default values for all configurable tensordict keys.
+
+        Adds to :class:`~torchrl.objectives.TD3BCLoss`'s keys (``action``,
+        ``state_action_value``, ``priority``, ``reward``, ``done``, ``terminated``,
+        ``priority_weight``):
+
+        Attributes:
+            observation (NestedKey): the state passed to the neighbour search.
+                Defaults to ``"observation"``.
+            nn_action (NestedKey): a precomputed neighbour action of
+                :math:`(s, \\pi(s))` in the batch; used instead of searching when
+                present. Defaults to ``("nn", "action")``.
+            nn_distance (NestedKey): the precomputed
+                :math:`d^\\beta_\\mathcal{D}(s, \\pi(s))` next to ``nn_action``.
+                Defaults to ``("nn", "distance")``.
+        """
+
+        observation: NestedKey = "observation"
+        nn_action: NestedKey = ("nn", "action")
+        nn_distance: NestedKey = ("nn", "distance")
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    out_keys = [
+        "loss_actor",
+        "loss_qvalue",
+        "dc_loss",
+        "lmbd",
+        "nn_distance",
+        "q_actor",
+        "pred_value",
+        "next_state_value",
+        "target_value",
+    ]
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        qvalue_network: TensorDictModule,
+        *,
+        neighbors: NeighborSearch | None = None,
+        **kwargs,
+    ) -> None:
+        super().__init__(actor_network, qvalue_network, **kwargs)
+        self.neighbors = neighbors
+
+    def neighbor_targets(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        r"""Returns :math:`\hat a` and :math:`d^\beta_\mathcal{D}` for the batch's :math:`(s, \pi(s))`.
+
+        Both are detached. They are read from the batch when it carries
+        ``tensor_keys.nn_action``; otherwise :math:`\pi(s)` is computed without
+        gradient with the current actor parameters and passed to ``neighbors``.
+        """
+        nn_action = tensordict.get(self.tensor_keys.nn_action, None)
+        if nn_action is not None:
+            distance = tensordict.get(self.tensor_keys.nn_distance, None)
+            if distance is None:
+                distance = torch.full_like(nn_action[..., :1], float("nan"))
+            return nn_action.detach(), distance.detach()
+        if self.neighbors is None:
+            raise RuntimeError(
+                f"{type(self).__name__}: the batch has no {self.tensor_keys.nn_action!r} "
+                "entry and no `neighbors` search was given to the loss."
+            )
+        with torch.no_grad():
+            actor_td = tensordict.select(*self.actor_network.in_keys, strict=False)
+            with self.actor_network_params.to_module(
+                self.actor_network, preserve_module_state=False
+            ):
+                policy_action = self.actor_network(actor_td).get(self.tensor_keys.action)
+            found = self.neighbors.query(
+                tensordict.get(self.tensor_keys.observation), policy_action
+            )
+        keys = self.neighbors.tensor_keys
+        return found.get(keys.action), found.get(keys.distance)
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        r"""The PRDC actor loss.
+
+        Runs :meth:`TD3BCLoss.actor_loss` on a shallow copy of the batch whose
+        action is the neighbour's, so that TD3+BC's ``bc_loss`` is PRDC's ``dc_loss``.
+
+        Returns:
+            the differentiable loss and a dict of detached diagnostics: ``dc_loss``,
+            ``lmbd``, ``nn_distance`` (mean :math:`d^\beta_\mathcal{D}`) and
+            ``q_actor`` (mean :math:`Q_1(s, \pi(s))`).
+        """
+        nn_action, nn_distance = self.neighbor_targets(tensordict)
+        target = tensordict.clone(False)
+        target.set(self.tensor_keys.action, nn_action)
+        loss, metadata = super().actor_loss(target)
+        return loss, {
+            "dc_loss": metadata["bc_loss"],
+            "lmbd": metadata["lmbd"],
+            "nn_distance": nn_distance.mean(),
+            "q_actor": metadata["state_action_value_actor"].mean(),
+        }

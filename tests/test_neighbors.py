@@ -1,0 +1,222 @@
+"""NearestNeighborTransform: exactness against a float64 oracle, building, errors, state."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorStorage
+from torchrl.envs import ObservationNorm
+
+from prdc_torchrl import NearestNeighborTransform, dataset_normalizer
+
+
+def oracle(transform, observation, action, data_obs, data_act):
+    """Float64 brute force over the keys, by explicit differences."""
+    keys = transform.make_keys(data_obs, data_act)
+    queries = transform.make_keys(observation, action)
+    sq = (queries[:, None, :] - keys[None, :, :]).pow(2).sum(-1)
+    return sq.sqrt().sort(dim=-1, stable=True)
+
+
+def random_data(n, obs_dim, act_dim, seed):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(n, obs_dim, generator=g), torch.rand(n, act_dim, generator=g) * 2 - 1
+
+
+def trajectory_data(n, obs_dim, act_dim, seed):
+    """Slowly drifting states and smooth actions, with many near neighbours."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.cumsum(0.05 * torch.randn(n, obs_dim, generator=g), 0)
+    act = torch.tanh(torch.cumsum(0.1 * torch.randn(n, act_dim, generator=g), 0))
+    return obs, act
+
+
+def as_td(obs, act):
+    return TensorDict(observation=obs, action=act, batch_size=[obs.shape[0]])
+
+
+@pytest.mark.parametrize("backend", ["kdtree", "torch"])
+@pytest.mark.parametrize("make_data", [random_data, trajectory_data])
+@pytest.mark.parametrize("k", [1, 2, 4])
+@pytest.mark.parametrize("k_mode", ["kth", "mean"])
+def test_backend_returns_same_neighbour_as_float64_oracle(backend, make_data, k, k_mode):
+    obs, act = make_data(1000, 5, 3, seed=k)
+    # chunk_size 97 puts chunk boundaries all over the data.
+    transform = NearestNeighborTransform(
+        beta=2.0, normalizer=dataset_normalizer(obs), k=k, k_mode=k_mode,
+        backend=backend, chunk_size=97, candidates=8,
+    ).build(as_td(obs, act))
+    q_obs = obs[::7] + 0.3 * torch.randn_like(obs[::7])
+    q_act = torch.rand(q_obs.shape[0], 3) * 2 - 1
+    out = transform.query(q_obs, q_act)
+    dist, idx = oracle(transform, q_obs, q_act, obs, act)
+    torch.testing.assert_close(out["distance"].squeeze(-1).double(), dist[:, 0].float().double())
+    unique = (dist[:, k] - dist[:, k - 1]) > 1e-9  # no exact tie at the k-th place
+    if k_mode == "kth":
+        assert torch.equal(out["index"][unique], idx[unique, k - 1])
+        assert torch.equal(out["action"], act[out["index"]])
+    else:
+        unique &= (dist[:, 1] - dist[:, 0]) > 1e-9
+        assert torch.equal(out["index"][unique], idx[unique, 0])
+        torch.testing.assert_close(out["action"][unique], act[idx[unique, :k]].mean(1))
+    assert torch.equal(out["observation"], obs[out["index"]])
+
+
+def test_torch_backend_falls_back_to_float64_when_candidates_are_not_enough():
+    # 40 keys at float32-indistinguishable distances ~1 from a far query; the true
+    # nearest is the last one. 4 float32 candidates cannot contain it for sure, so only
+    # the certified fallback finds it.
+    far = torch.full((1, 3), 300.0, dtype=torch.float64)
+    offsets = torch.zeros(40, 3, dtype=torch.float64)
+    offsets[:, 0] = 1.0 - torch.arange(40, dtype=torch.float64) * 1e-10
+    obs = torch.cat([far + offsets, far + 50 + torch.randn(300, 3, dtype=torch.float64)])
+    act = torch.zeros(obs.shape[0], 1, dtype=torch.float64)
+    transform = NearestNeighborTransform(beta=1.0, backend="torch", candidates=4, chunk_size=64)
+    transform.build(as_td(obs, act))
+    out = transform.query(far, torch.zeros(1, 1, dtype=torch.float64))
+    assert out["index"].tolist() == [39]
+
+
+def test_torch_backend_resolves_planted_near_tie_that_float32_argmin_gets_wrong():
+    # Two keys far from the origin whose squared distances to the query differ by
+    # ~1e-7 relative: below float32 resolution of ||q||^2 - 2 q.x + ||x||^2.
+    far = torch.full((1, 4), 300.0, dtype=torch.float64)
+    query = far.clone()
+    near = far + torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=torch.float64)
+    nearer = far + torch.tensor([[0.0, 0.99999995, 0.0, 0.0]], dtype=torch.float64)
+    obs = torch.cat([near, nearer] * 1 + [far + 10 * torch.randn(200, 4, dtype=torch.float64)])
+    act = torch.zeros(obs.shape[0], 1, dtype=torch.float64)
+    transform = NearestNeighborTransform(beta=1.0, backend="torch").build(as_td(obs, act))
+    out = transform.query(query, torch.zeros(1, 1, dtype=torch.float64))
+    assert out["index"].tolist() == [1]
+
+
+def test_kdtree_and_torch_agree_on_trajectory_data():
+    obs, act = trajectory_data(3000, 11, 3, seed=0)
+    data = as_td(obs, act)
+    norm = dataset_normalizer(obs)
+    kd = NearestNeighborTransform(beta=2.0, normalizer=norm, backend="kdtree").build(data)
+    bf = NearestNeighborTransform(beta=2.0, normalizer=norm, backend="torch", chunk_size=512)
+    bf.build(data)
+    q_act = act[::10] + 0.2 * torch.randn_like(act[::10])
+    a, b = kd.query(obs[::10], q_act), bf.query(obs[::10], q_act)
+    assert torch.equal(a["index"], b["index"])
+    torch.testing.assert_close(a["distance"], b["distance"])
+
+
+def test_query_before_build_raises_naming_the_transform():
+    transform = NearestNeighborTransform(beta=1.0)
+    with pytest.raises(RuntimeError, match="NearestNeighborTransform.*before the index is built"):
+        transform.query(torch.zeros(1, 2), torch.zeros(1, 1))
+
+
+@pytest.mark.parametrize("obs_dim,act_dim", [(3, 1), (2, 2)])
+def test_query_of_wrong_width_raises(obs_dim, act_dim):
+    transform = NearestNeighborTransform(beta=1.0).build(as_td(torch.zeros(4, 2), torch.zeros(4, 1)))
+    with pytest.raises(ValueError, match="NearestNeighborTransform.*widths"):
+        transform.query(torch.zeros(1, obs_dim), torch.zeros(1, act_dim))
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_nonfinite_dataset_raises(bad):
+    obs = torch.zeros(5, 2)
+    obs[3, 1] = bad
+    with pytest.raises(ValueError, match=r"NearestNeighborTransform: 1 dataset rows .* NaN or inf .*\[3\]"):
+        NearestNeighborTransform(beta=1.0).build(as_td(obs, torch.zeros(5, 1)))
+
+
+def test_nonfinite_query_raises():
+    transform = NearestNeighborTransform(beta=1.0).build(as_td(torch.zeros(4, 2), torch.zeros(4, 1)))
+    with pytest.raises(ValueError, match="NearestNeighborTransform: the query holds NaN"):
+        transform.query(torch.zeros(1, 2), torch.full((1, 1), float("nan")))
+
+
+def test_builds_from_prebuilt_storage_that_never_called_extend():
+    # D4RLExperienceReplay and MinariExperienceReplay wrap a filled TensorStorage.
+    obs, act = random_data(50, 3, 2, seed=1)
+    rb = ReplayBuffer(storage=TensorStorage(as_td(obs, act)), batch_size=8)
+    transform = NearestNeighborTransform(beta=1.0).attach(rb)
+    out = transform.query(obs[17:18], act[17:18])
+    assert out["index"].tolist() == [17]
+    assert len(transform) == 50
+
+
+def test_index_follows_writes_to_the_buffer():
+    obs, act = random_data(20, 3, 2, seed=2)
+    rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=4)
+    rb.extend(as_td(obs, act))
+    transform = NearestNeighborTransform(beta=1.0).attach(rb)
+    new_obs, new_act = torch.full((1, 3), 9.0), torch.full((1, 2), 0.5)
+    rb.extend(as_td(new_obs, new_act))
+    out = transform.query(new_obs, new_act)
+    assert out["index"].tolist() == [20]
+    assert torch.equal(out["distance"], torch.zeros(1, 1))
+
+
+def test_sampled_batch_passes_through_unchanged():
+    obs, act = random_data(30, 3, 2, seed=3)
+    data = as_td(obs, act)
+    rb = ReplayBuffer(storage=LazyTensorStorage(30), batch_size=10)
+    rb.extend(data)
+    NearestNeighborTransform(beta=1.0).attach(rb)
+    batch, info = rb.sample(return_info=True)
+    assert set(batch.keys()) == {"observation", "action"}
+    assert torch.equal(batch["observation"], obs[info["index"]])
+    assert torch.equal(batch["action"], act[info["index"]])
+    assert torch.equal(rb.storage[0:30]["observation"], obs)
+
+
+def test_policy_writes_neighbour_of_policy_action_into_samples():
+    obs, act = random_data(40, 2, 1, seed=4)
+    policy = TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"])
+    rb = ReplayBuffer(storage=LazyTensorStorage(40), batch_size=16)
+    rb.extend(as_td(obs, act))
+    transform = NearestNeighborTransform(beta=0.5, policy=policy).attach(rb)
+    batch = rb.sample()
+    with torch.no_grad():
+        expected = transform.query(batch["observation"], policy.module(batch["observation"]))
+    assert torch.equal(batch["nn", "index"], expected["index"])
+    assert torch.equal(batch["nn", "action"], expected["action"])
+    assert not batch["nn", "action"].requires_grad
+    # The policy's own parameters are not part of the transform's state.
+    assert not any("weight" in key for key in transform.state_dict())
+
+
+def test_state_dict_round_trip_rebuilds_identical_index():
+    obs, act = trajectory_data(300, 3, 2, seed=5)
+    data = as_td(obs, act)
+    source = NearestNeighborTransform(
+        beta=7.5, normalizer=dataset_normalizer(obs), k=2, k_mode="mean", backend="torch"
+    ).build(data)
+    restored = NearestNeighborTransform(
+        beta=1.0, normalizer=ObservationNorm(
+            loc=torch.zeros(3), scale=torch.ones(3), in_keys=["observation"], standard_normal=True
+        ),
+    )
+    restored.load_state_dict(source.state_dict())
+    restored.build(data)
+    assert (restored.beta, restored.k, restored.k_mode, restored.backend) == (7.5, 2, "mean", "torch")
+    q_act = torch.rand(30, 2) * 2 - 1
+    a, b = source.query(obs[:30], q_act), restored.query(obs[:30], q_act)
+    assert torch.equal(a["index"], b["index"]) and torch.equal(a["action"], b["action"])
+
+
+def test_dataset_normalizer_uses_std_plus_1e3_as_official_code():
+    obs = torch.tensor([[1.0, 5.0], [3.0, 5.0], [5.0, 5.0]])
+    norm = dataset_normalizer(obs)
+    torch.testing.assert_close(norm.loc, torch.tensor([3.0, 5.0]))
+    torch.testing.assert_close(norm.scale, torch.tensor([2.0 + 1e-3, 1e-3]))
+
+
+def test_set_keys_renames_query_output():
+    transform = NearestNeighborTransform(beta=1.0).build(as_td(torch.zeros(3, 1), torch.zeros(3, 1)))
+    transform.set_keys(action="nn_act", distance=("stats", "d"))
+    out = transform.query(torch.zeros(1, 1), torch.zeros(1, 1))
+    assert "nn_act" in out.keys() and ("stats", "d") in out.keys(True)
+    with pytest.raises(ValueError, match="not a settable key"):
+        transform.set_keys(bogus="x")
+
+
+def test_k_larger_than_dataset_raises():
+    with pytest.raises(ValueError, match="k=4 neighbours requested"):
+        NearestNeighborTransform(beta=1.0, k=4).build(as_td(torch.zeros(3, 1), torch.zeros(3, 1)))
