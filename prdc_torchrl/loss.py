@@ -174,17 +174,25 @@ class PRDCLoss(TD3BCLoss):
                 f"{type(self).__name__}: the batch has no {self.tensor_keys.nn_action!r} "
                 "entry and no `neighbors` search was given to the loss."
             )
-        with torch.no_grad():
-            actor_td = tensordict.select(*self.actor_network.in_keys, strict=False)
-            with self.actor_network_params.to_module(
-                self.actor_network, preserve_module_state=False
-            ):
-                policy_action = self.actor_network(actor_td).get(self.tensor_keys.action)
-            found = self.neighbors.query(
-                tensordict.get(self.tensor_keys.observation), policy_action
-            )
+        found = self.neighbors.query(
+            tensordict.get(self.tensor_keys.observation), self.policy_action(tensordict)
+        )
         keys = self.neighbors.tensor_keys
         return found.get(keys.action), found.get(keys.distance)
+
+    @torch.no_grad()
+    def policy_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        r""":math:`\pi(s)` with the current actor parameters, without gradient.
+
+        This is the action whose neighbour the actor loss needs. The critic update does
+        not change the actor's parameters, so it may be computed before the critic step
+        and searched while that step runs.
+        """
+        actor_td = tensordict.select(*self.actor_network.in_keys, strict=False)
+        with self.actor_network_params.to_module(
+            self.actor_network, preserve_module_state=False
+        ):
+            return self.actor_network(actor_td).get(self.tensor_keys.action)
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         r"""The PRDC actor loss.

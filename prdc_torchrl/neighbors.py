@@ -39,8 +39,8 @@ def dataset_normalizer(
     r"""Builds the dataset's state normaliser :math:`z(s) = (s - \mu) / (\sigma + \epsilon)`.
 
     This is the normaliser of the official PRDC (and TD3+BC) code: the mean and the
-    standard deviation over the whole dataset, with :math:`\epsilon = 10^{-3}`
-    added to the standard deviation. The returned
+    (population, as NumPy's ``std``) standard deviation over the whole dataset, with
+    :math:`\epsilon = 10^{-3}` added to the standard deviation. The returned
     :class:`~torchrl.envs.ObservationNorm` can be shared by the actor input, the
     evaluation environment and :class:`NearestNeighborTransform`.
 
@@ -59,7 +59,7 @@ def dataset_normalizer(
         >>> obs = torch.tensor([[0.0], [2.0]])
         >>> norm = dataset_normalizer(obs)
         >>> norm.loc, norm.scale
-        (tensor([1.]), tensor([1.4152]))
+        (tensor([1.]), tensor([1.0010]))
     """
     if observation.ndim != 2 or observation.shape[0] < 2:
         raise ValueError(
@@ -68,7 +68,7 @@ def dataset_normalizer(
         )
     observation = observation.to(torch.float64)
     loc = observation.mean(0)
-    scale = observation.std(0) + eps
+    scale = observation.std(0, correction=0) + eps
     if in_keys is None:
         in_keys = ["observation", ("next", "observation")]
     return ObservationNorm(
@@ -139,7 +139,10 @@ class NearestNeighborTransform(Transform):
         candidates (int): candidates per query re-scored in float64 by the ``"torch"``
             backend, at least ``k``. Defaults to ``32``.
         kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores.
-            Defaults to ``-1``, as the official code.
+            Defaults to ``1``: the official code passes ``-1``, but scipy then starts
+            threads at every call, which costs more than a 256-query search near the
+            data (measured here: 3.5 ms against 0.15 ms at N=10k, 2.4 ms against
+            0.74 ms at N=1M, M=23).
         observation_key (NestedKey): the state entry. Defaults to ``"observation"``.
         action_key (NestedKey): the action entry. Defaults to ``"action"``.
         out_key (NestedKey): where the neighbour is written into sampled batches when a
@@ -195,7 +198,7 @@ class NearestNeighborTransform(Transform):
         device: torch.device | str | None = None,
         chunk_size: int = 131072,
         candidates: int = 32,
-        kdtree_workers: int = -1,
+        kdtree_workers: int = 1,
         observation_key: NestedKey = "observation",
         action_key: NestedKey = "action",
         out_key: NestedKey = "nn",

@@ -1,0 +1,172 @@
+r"""Hydra structured configs, registered in TorchRL's ConfigStore.
+
+Each dataclass is the signature of the factory named by its ``_target_`` in
+:mod:`prdc_torchrl.pipeline` (``tests/test_configs.py`` checks it), so every key a
+user can set reaches a real argument. Defaults are the paper's appendix table; the
+per-task values come from ``conf/task/<task>.yaml`` through ``${task.*}``.
+
+They are stored next to TorchRL's own configs (importing
+:mod:`torchrl.trainers.algorithms.configs` registers those) in the groups ``loss``
+(``prdc``, ``td3bc``), ``trainer`` (``prdc_offline``), ``dataset`` (``offline``), ``network``
+(``td3``) and ``optim`` (``td3``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from torchrl.trainers.algorithms.configs.common import ConfigBase
+from torchrl.trainers.algorithms.configs.logging import LoggerConfig
+from torchrl.trainers.algorithms.configs.objectives import LossConfig
+from torchrl.trainers.algorithms.configs.trainers import TrainerConfig
+
+__all__ = [
+    "OfflineDatasetConfig",
+    "NetworkConfig",
+    "OptimConfig",
+    "PRDCLossConfig",
+    "TD3BCLossConfig",
+    "PRDCTrainerConfig",
+    "RunLoggerConfig",
+    "WandbRunLoggerConfig",
+    "register_configs",
+]
+
+
+@dataclass
+class OfflineDatasetConfig(ConfigBase):
+    """The offline dataset: :func:`prdc_torchrl.pipeline.make_dataset`."""
+
+    source: str = "${task.dataset}"
+    path: Any = None
+    root: Any = None
+    download: bool = True
+    reward_scale: float = "${task.reward_scale}"  # type: ignore[assignment]
+    reward_shift: float = "${task.reward_shift}"  # type: ignore[assignment]
+    _target_: str = "prdc_torchrl.pipeline.make_dataset"
+
+    def __post_init__(self) -> None:
+        """Nothing to derive."""
+
+
+@dataclass
+class NetworkConfig(ConfigBase):
+    """Actor and critic MLPs: :func:`prdc_torchrl.pipeline.make_networks`."""
+
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    _target_: str = "prdc_torchrl.pipeline.make_networks"
+    _partial_: bool = True
+
+    def __post_init__(self) -> None:
+        """Nothing to derive."""
+
+
+@dataclass
+class OptimConfig(ConfigBase):
+    """Optimisers and update order: :func:`prdc_torchrl.pipeline.make_td3_stepper`."""
+
+    actor_lr: float = 3e-4
+    critic_lr: float = "${task.critic_lr}"  # type: ignore[assignment]
+    policy_freq: int = 2
+    tau: float = 0.005
+    # Searching during the critic step costs more than it hides when the search is
+    # cheap (16.0 against 12.6 ms per step on lineworld); see benchmarks/.
+    overlap_search: bool = False
+    _target_: str = "prdc_torchrl.pipeline.make_td3_stepper"
+    _partial_: bool = True
+
+    def __post_init__(self) -> None:
+        """Nothing to derive."""
+
+
+@dataclass
+class PRDCLossConfig(LossConfig):
+    """PRDC loss and its neighbour index: :func:`prdc_torchrl.pipeline.make_prdc_loss`."""
+
+    alpha: float = "${task.alpha}"  # type: ignore[assignment]
+    beta: float = "${task.beta}"  # type: ignore[assignment]
+    k: int = 1
+    k_mode: str = "kth"
+    backend: str = "auto"
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    loss_function: str = "l2"
+    gamma: float = "${task.discount}"  # type: ignore[assignment]
+    # A loop over the twin critics beats torch.vmap for these small networks on the
+    # CPU (12.6 ms against 15.9 ms per PRDC step on lineworld, 1 thread).
+    deactivate_vmap: bool = True
+    _target_: str = "prdc_torchrl.pipeline.make_prdc_loss"
+    _partial_: bool = True
+
+
+@dataclass
+class TD3BCLossConfig(LossConfig):
+    """TorchRL's TD3+BC loss: :func:`prdc_torchrl.pipeline.make_td3bc_loss`."""
+
+    alpha: float = "${task.alpha}"  # type: ignore[assignment]
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    loss_function: str = "l2"
+    gamma: float = "${task.discount}"  # type: ignore[assignment]
+    deactivate_vmap: bool = True
+    _target_: str = "prdc_torchrl.pipeline.make_td3bc_loss"
+    _partial_: bool = True
+
+
+@dataclass
+class PRDCTrainerConfig(TrainerConfig):
+    """The offline trainer: :func:`prdc_torchrl.pipeline.make_trainer`."""
+
+    total_steps: int = 1_000_000
+    batch_size: int = 256
+    steps_per_batch: int = 100
+    log_interval: int = 1000
+    eval_interval: int = 5000
+    eval_episodes: int = 10
+    eval_max_steps: int = 1000
+    checkpoint_interval: int = 50000
+    progress_bar: bool = True
+    clip_norm: Any = None
+    _target_: str = "prdc_torchrl.pipeline.make_trainer"
+    _partial_: bool = True
+
+
+@dataclass
+class RunLoggerConfig(LoggerConfig):
+    """A run's logger: :func:`prdc_torchrl.loggers.make_logger` (``logger=csv``)."""
+
+    backend: str = "csv"
+    _target_: str = "prdc_torchrl.loggers.make_logger"
+    _partial_: bool = True
+
+
+@dataclass
+class WandbRunLoggerConfig(RunLoggerConfig):
+    """W&B, offline unless credentials exist (``mode=auto``); see :func:`~prdc_torchrl.loggers.wandb_mode`."""
+
+    backend: str = "wandb"
+    project: str = "prdc_torchrl"
+    mode: str = "auto"
+
+
+def register_configs() -> None:
+    """Stores the configs in Hydra's (and so TorchRL's) ConfigStore."""
+    # Importing TorchRL's configs registers its own groups first, so ours compose
+    # with them (``loss: td3`` and ``loss: prdc`` side by side, for instance).
+    import torchrl.trainers.algorithms.configs  # noqa: F401
+
+    cs = ConfigStore.instance()
+    cs.store(group="dataset", name="offline", node=OfflineDatasetConfig)
+    cs.store(group="network", name="td3", node=NetworkConfig)
+    cs.store(group="optim", name="td3", node=OptimConfig)
+    cs.store(group="loss", name="prdc", node=PRDCLossConfig)
+    cs.store(group="loss", name="td3bc", node=TD3BCLossConfig)
+    cs.store(group="trainer", name="prdc_offline", node=PRDCTrainerConfig)
+    # These replace TorchRL's own logger/{csv,tensorboard,wandb} entries: a run's logger
+    # needs its run directory and W&B's offline fallback, which TorchRL's lack.
+    cs.store(group="logger", name="csv", node=RunLoggerConfig(backend="csv"))
+    cs.store(group="logger", name="tensorboard", node=RunLoggerConfig(backend="tensorboard"))
+    cs.store(group="logger", name="none", node=RunLoggerConfig(backend="none"))
+    cs.store(group="logger", name="wandb", node=WandbRunLoggerConfig)

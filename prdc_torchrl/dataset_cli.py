@@ -1,0 +1,122 @@
+r"""``prdc-dataset``: inspect offline datasets before training on them.
+
+Usage::
+
+    prdc-dataset info d4rl:hopper-medium-v2
+    prdc-dataset info /data/hopper_medium-v2.hdf5 --json
+    python -m prdc_torchrl.dataset_cli info minari:mujoco/hopper/medium-v0 --no-download
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from prdc_torchrl.data import OBS_STD_EPS, SOURCE_FORMS, DatasetError, dataset_info, load_dataset
+
+__all__ = ["format_info", "main"]
+
+
+def format_info(source: str, info: dict) -> str:
+    r"""Renders :func:`~prdc_torchrl.data.dataset_info` as a compact text report.
+
+    Args:
+        source (str): the dataset source, printed as the title.
+        info (dict): the output of :func:`~prdc_torchrl.data.dataset_info`.
+
+    Returns:
+        The report, one line per scalar and one table row per dimension.
+
+    Examples:
+        >>> info = {"transitions": 2, "episodes": 1, "terminals": 0, "timeouts": 1,
+        ...         "reward_mean": 2.0, "reward_std": 1.0, "reward_min": 1.0,
+        ...         "reward_max": 3.0, "obs_dim": 1, "act_dim": 1,
+        ...         "obs_min": [0.0], "obs_max": [2.0], "obs_mean": [1.0],
+        ...         "obs_std": [1.001], "act_min": [-1.0], "act_max": [1.0]}
+        >>> print(format_info("hdf5:toy.hdf5", info))  # doctest: +NORMALIZE_WHITESPACE
+        dataset      hdf5:toy.hdf5
+        transitions  2
+        episodes     1
+        terminals    0
+        timeouts     1  (truncations, not terminals)
+        reward       mean 2  std 1  min 1  max 3
+        observation  dim 1  (std includes +0.001, as in the official PRDC code)
+          dim         min         max        mean         std
+            0           0           2           1       1.001
+        action       dim 1
+          dim         min         max
+            0          -1           1
+    """
+    lines = [
+        f"dataset      {source}",
+        f"transitions  {info['transitions']}",
+        f"episodes     {info['episodes']}",
+        f"terminals    {info['terminals']}",
+        f"timeouts     {info['timeouts']}  (truncations, not terminals)",
+        f"reward       mean {info['reward_mean']:.6g}  std {info['reward_std']:.6g}  "
+        f"min {info['reward_min']:.6g}  max {info['reward_max']:.6g}",
+        f"observation  dim {info['obs_dim']}  "
+        f"(std includes +{OBS_STD_EPS:g}, as in the official PRDC code)",
+        _table(("min", "max", "mean", "std"), info["obs_min"], info["obs_max"],
+               info["obs_mean"], info["obs_std"]),
+        f"action       dim {info['act_dim']}",
+        _table(("min", "max"), info["act_min"], info["act_max"]),
+    ]
+    return "\n".join(lines)
+
+
+def _table(header: tuple[str, ...], *columns: list[float]) -> str:
+    rows = ["  dim" + "".join(f" {name:>11}" for name in header)]
+    for dim, values in enumerate(zip(*columns)):
+        rows.append(f"  {dim:>3}" + "".join(f" {value:>11.5g}" for value in values))
+    return "\n".join(rows)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="prdc-dataset", description="Inspect offline RL datasets used by PRDC."
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    info = commands.add_parser(
+        "info",
+        help="print size, dimensions, ranges and statistics of a dataset",
+        description="Print size, dimensions, ranges and statistics of a dataset.",
+    )
+    info.add_argument("source", help="dataset source; one of: " + "; ".join(SOURCE_FORMS))
+    info.add_argument("--root", help="d4rl cache directory / minari datasets directory")
+    info.add_argument(
+        "--no-download",
+        action="store_true",
+        help="fail instead of downloading a d4rl or minari dataset",
+    )
+    info.add_argument("--seed", type=int, default=0, help="seed of lineworld sources")
+    info.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    r"""Entry point of ``prdc-dataset``.
+
+    Args:
+        argv (list of str, optional): the arguments; ``sys.argv[1:]`` when ``None``.
+
+    Returns:
+        The exit status: ``0`` on success, ``1`` when the dataset cannot be loaded
+        (the reason goes to stderr).
+    """
+    args = _parser().parse_args(argv)
+    try:
+        data = load_dataset(
+            args.source, root=args.root, download=not args.no_download, seed=args.seed
+        )
+    except DatasetError as err:
+        print(f"prdc-dataset: error: {err}", file=sys.stderr)
+        return 1
+    info = dataset_info(data)
+    print(json.dumps(info, indent=2) if args.json else format_info(args.source, info))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

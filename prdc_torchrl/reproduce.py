@@ -1,0 +1,199 @@
+r"""``prdc-reproduce lineworld``: the paper's generalisation experiment (Section 5.2).
+
+Protocol (the paper's): BEAR, TD3+BC and PRDC train for 10k steps on each of the
+four lineworld datasets over 5 seeds; each learned policy is evaluated for 10
+episodes at the end; a method accomplishes a dataset only if all 5 x 10 episodes
+reach the goal. Every job is an ordinary ``prdc-train`` run (same configs, data,
+trainer, evaluation) in ``<out>/<task>/<algorithm>/seed_<seed>``, so
+``prdc-results <out>`` reads them too.
+
+Writes ``<out>/table.md`` (the paper's table with the paper's entries beside ours),
+``<out>/policies.png`` (action against state of every learned policy),
+``<out>/datasets.png`` (dataset compositions) and ``<out>/curves.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import time
+from pathlib import Path
+
+import torch
+
+__all__ = ["PAPER_TABLE", "run_job", "reproduce_lineworld", "main"]
+
+DATASETS = ("easy", "medium", "hard", "superhard")
+ALGORITHMS = ("bear", "td3bc", "prdc")
+_LABELS = {"bear": "BEAR", "td3bc": "TD3+BC", "prdc": "PRDC"}
+# Table "Accomplishments of BEAR, TD3+BC, and PRDC" of the paper.
+PAPER_TABLE = {
+    "easy": {"bear": True, "td3bc": True, "prdc": True},
+    "medium": {"bear": False, "td3bc": True, "prdc": True},
+    "hard": {"bear": False, "td3bc": False, "prdc": True},
+    "superhard": {"bear": False, "td3bc": False, "prdc": True},
+}
+_STATE_GRID = torch.linspace(0.0, 101.0, 203).unsqueeze(-1)
+
+
+def _compose(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+
+    from prdc_torchrl.train import CONFIG_DIR
+
+    with initialize_config_dir(version_base="1.3", config_dir=CONFIG_DIR):
+        return compose("config", overrides=overrides)
+
+
+def run_job(job: dict) -> dict:
+    """Trains one (dataset, algorithm, seed) and returns its result and policy curve."""
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from prdc_torchrl.train import build_trainer
+
+    task = f"lineworld-{job['dataset']}"
+    run_dir = Path(job["out"]) / task / job["algorithm"] / f"seed_{job['seed']}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg = _compose([
+        f"task={task}", f"algorithm={job['algorithm']}", f"seed={job['seed']}",
+        f"trainer.total_steps={job['steps']}", f"trainer.eval_interval={job['steps']}",
+        f"trainer.eval_episodes={job['episodes']}", "trainer.eval_max_steps=105",
+        f"trainer.checkpoint_interval={job['steps']}", "trainer.progress_bar=false",
+        "logger=none", *job["overrides"],
+    ])
+    start = time.perf_counter()
+    trainer = build_trainer(cfg, run_dir, job["algorithm"])
+    trainer.train()
+    last = trainer.evaluator.history[-1]
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        grid = TensorDict(observation=_STATE_GRID, batch_size=[_STATE_GRID.shape[0]])
+        actions = trainer.loss_module.actor_network(grid)["action"].squeeze(-1)
+    result = {
+        "dataset": job["dataset"], "algorithm": job["algorithm"], "seed": job["seed"],
+        "success_rate": last["success_rate"], "return": last["return"],
+        "seconds": time.perf_counter() - start, "actions": actions.tolist(),
+    }
+    (run_dir / "summary.json").write_text(json.dumps({k: v for k, v in result.items() if k != "actions"}))
+    return result
+
+
+def _table(results: list[dict], seeds: int, episodes: int) -> str:
+    lines = [
+        "| dataset | " + " | ".join(f"{_LABELS[a]} (ours) | {_LABELS[a]} (paper)" for a in ALGORITHMS) + " |",
+        "| --- | " + " | ".join("---: | :---:" for _ in ALGORITHMS) + " |",
+    ]
+    for dataset in DATASETS:
+        cells = []
+        for algorithm in ALGORITHMS:
+            runs = [r for r in results if r["dataset"] == dataset and r["algorithm"] == algorithm]
+            if not runs:
+                cells.append("- | " + ("✓" if PAPER_TABLE[dataset][algorithm] else "×"))
+                continue
+            reached = round(sum(r["success_rate"] for r in runs) * episodes)
+            total = len(runs) * episodes
+            mark = "✓" if reached == total and len(runs) == seeds else "×"
+            paper = "✓" if PAPER_TABLE[dataset][algorithm] else "×"
+            cells.append(f"{mark} {reached}/{total} | {paper}")
+        lines.append(f"| lineworld-{dataset} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _plot_policies(results: list[dict], path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(4 * len(ALGORITHMS), 2.6 * len(DATASETS)), layout="constrained")
+    axes = figure.subplots(len(DATASETS), len(ALGORITHMS), squeeze=False, sharex=True, sharey=True)
+    states = _STATE_GRID.squeeze(-1).tolist()
+    for row, dataset in enumerate(DATASETS):
+        for col, algorithm in enumerate(ALGORITHMS):
+            axis = axes[row][col]
+            for r in results:
+                if r["dataset"] == dataset and r["algorithm"] == algorithm:
+                    axis.plot(states, r["actions"], lw=1, label=f"seed {r['seed']}")
+            axis.axhline(0.0, color="grey", lw=0.5)
+            axis.set_ylim(-1.1, 1.1)
+            axis.set_title(f"{_LABELS[algorithm]} on lineworld-{dataset}", fontsize=9)
+            if row == len(DATASETS) - 1:
+                axis.set_xlabel("state")
+            if col == 0:
+                axis.set_ylabel("action")
+    figure.savefig(path, dpi=90)
+
+
+def reproduce_lineworld(
+    out: str | Path,
+    *,
+    seeds: int = 5,
+    steps: int = 10_000,
+    episodes: int = 10,
+    workers: int = 2,
+    datasets: tuple[str, ...] = DATASETS,
+    algorithms: tuple[str, ...] = ALGORITHMS,
+    overrides: tuple[str, ...] = (),
+) -> str:
+    """Runs the protocol, writes the table and plots into ``out`` and returns the table."""
+    from prdc_torchrl.envs.lineworld import plot_lineworld_datasets
+    from prdc_torchrl.results import collect_runs, format_table, plot_curves, summarize
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [
+        {"dataset": d, "algorithm": a, "seed": s, "steps": steps, "episodes": episodes,
+         "out": str(out), "overrides": list(overrides)}
+        for d in datasets for a in algorithms for s in range(seeds)
+    ]
+    start = time.perf_counter()
+    results = []
+    # Spawned workers: each job sets its own torch threads and seeds from scratch.
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        for done, result in enumerate(pool.imap_unordered(run_job, jobs), 1):
+            results.append(result)
+            print(
+                f"[{done}/{len(jobs)}] {result['algorithm']:>6} lineworld-{result['dataset']:<9} "
+                f"seed {result['seed']}: goal in {result['success_rate']:.0%} of "
+                f"{episodes} episodes ({result['seconds']:.0f} s)", flush=True,
+            )
+    elapsed = time.perf_counter() - start
+    table = _table(results, seeds, episodes)
+    runs = collect_runs([out])
+    report = (
+        f"{table}\n\nEach cell: reached/total evaluation episodes over {seeds} seeds "
+        f"({steps} steps each); ✓ only if every episode reached the goal.\n"
+        f"Normalised score (return / 100 * 100), mean ± std over seeds:\n\n"
+        f"{format_table(summarize(runs))}\n\nwall time: {elapsed / 60:.1f} min, {workers} workers\n"
+    )
+    (out / "table.md").write_text(report)
+    _plot_policies(results, out / "policies.png")
+    plot_lineworld_datasets(str(out / "datasets.png"))
+    plot_curves(runs, out / "curves.png")
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point of ``prdc-reproduce``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("experiment", choices=["lineworld"])
+    parser.add_argument("--out", default="runs/reproduce/lineworld")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=10_000)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--datasets", nargs="+", default=list(DATASETS), choices=DATASETS)
+    parser.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS)
+    parser.add_argument(
+        "overrides", nargs="*", help="extra prdc-train overrides for every job, e.g. loss.beta=1"
+    )
+    args = parser.parse_args(argv)
+    print(reproduce_lineworld(
+        args.out, seeds=args.seeds, steps=args.steps, episodes=args.episodes,
+        workers=args.workers, datasets=tuple(args.datasets),
+        algorithms=tuple(args.algorithms), overrides=tuple(args.overrides),
+    ))
+    print(f"plots: {Path(args.out) / 'policies.png'}, {Path(args.out) / 'datasets.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
