@@ -55,8 +55,10 @@ def main(steps: int = 300, seed: int = 0) -> dict:
                     alpha=2.5, loss_function="l2")
     loss.make_value_estimator(gamma=0.99)
     target_updater = SoftUpdate(loss, tau=0.005)
-    actor_optim = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=3e-4)
-    critic_optim = torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=3e-4)
+    actor_optim = torch.optim.Adam(actor.parameters(), lr=3e-4)
+    critic_optim = torch.optim.Adam(
+        [p for p in loss.qvalue_network_params.values(True, True) if p.requires_grad], lr=3e-4
+    )
 
     for step in range(1, steps + 1):
         batch = rb.sample()

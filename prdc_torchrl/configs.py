@@ -46,6 +46,8 @@ class OfflineDatasetConfig(ConfigBase):
     reward_scale: float = "${task.reward_scale}"  # type: ignore[assignment]
     reward_shift: float = "${task.reward_shift}"  # type: ignore[assignment]
     _target_: str = "prdc_torchrl.pipeline.make_dataset"
+    # Partial, so that a bad dataset raises its own error, not Hydra's wrapper.
+    _partial_: bool = True
 
     def __post_init__(self) -> None:
         """Nothing to derive."""
@@ -170,3 +172,7 @@ def register_configs() -> None:
     cs.store(group="logger", name="tensorboard", node=RunLoggerConfig(backend="tensorboard"))
     cs.store(group="logger", name="none", node=RunLoggerConfig(backend="none"))
     cs.store(group="logger", name="wandb", node=WandbRunLoggerConfig)
+
+    from prdc_torchrl.baseline_pipeline import register_baseline_configs
+
+    register_baseline_configs()

@@ -31,10 +31,10 @@ class Evaluator(TrainerHookBase):
     r"""Runs ``episodes`` deterministic episodes every ``interval`` gradient steps.
 
     The policy normalises its own input with the training normaliser, so the env is
-    used as is. Logs ``eval/return``, ``eval/normalized_score`` and
-    ``eval/success_rate`` (the fraction of episodes that ended ``terminated``,
-    i.e. reached a goal, rather than truncated), appends them to ``history_path``
-    (CSV) and keeps them in its state so a resumed run keeps its history.
+    used as is. Logs ``eval/return``, ``eval/normalized_score`` and, for tasks with a
+    goal, ``eval/success_rate`` (the fraction of episodes with a reward of at least
+    ``goal_reward``), appends them to ``history_path`` (CSV) and keeps them in its
+    state so a resumed run keeps its history.
 
     Args:
         policy (TensorDictModuleBase): the deterministic actor.
@@ -42,6 +42,8 @@ class Evaluator(TrainerHookBase):
         normalized_score (callable): maps a mean return to the D4RL normalised score.
 
     Keyword Args:
+        goal_reward (float, optional): the reward of reaching the goal; ``None`` for
+            tasks without one (their success rate is NaN and not logged).
         interval (int): gradient steps between evaluations. Defaults to ``5000``.
         episodes (int): episodes per evaluation. Defaults to ``10``.
         max_steps (int): step cap of an episode. Defaults to ``1000``.
@@ -54,6 +56,7 @@ class Evaluator(TrainerHookBase):
         env: EnvBase,
         normalized_score: Callable[[float], float],
         *,
+        goal_reward: float | None = None,
         interval: int = 5000,
         episodes: int = 10,
         max_steps: int = 1000,
@@ -64,6 +67,7 @@ class Evaluator(TrainerHookBase):
         self.policy = policy
         self.env = env
         self.normalized_score = normalized_score
+        self.goal_reward = goal_reward
         self.interval = interval
         self.episodes = episodes
         self.max_steps = max_steps
@@ -82,13 +86,15 @@ class Evaluator(TrainerHookBase):
                     self.max_steps, self.policy, break_when_any_done=True,
                     auto_cast_to_device=True,
                 )
-            returns.append(float(rollout["next", "reward"].sum()))
-            successes.append(bool(rollout["next", "terminated"][-1].all()))
+            rewards = rollout["next", "reward"]
+            returns.append(float(rewards.sum()))
+            if self.goal_reward is not None:
+                successes.append(bool((rewards >= self.goal_reward).any()))
         mean_return = sum(returns) / len(returns)
         return {
             "return": mean_return,
             "normalized_score": float(self.normalized_score(mean_return)),
-            "success_rate": sum(successes) / len(successes),
+            "success_rate": sum(successes) / len(successes) if successes else float("nan"),
         }
 
     def __call__(self, batch: TensorDictBase | None) -> dict[str, Any] | None:
@@ -105,12 +111,14 @@ class Evaluator(TrainerHookBase):
                 if new_file:
                     writer.writeheader()
                 writer.writerow(result)
-        return {
+        logged = {
             "eval/return": result["return"],
             "eval/normalized_score": result["normalized_score"],
-            "eval/success_rate": result["success_rate"],
             "log_pbar": True,
         }
+        if self.goal_reward is not None:
+            logged["eval/success_rate"] = result["success_rate"]
+        return logged
 
     def final_score(self) -> float:
         """Mean normalised score of the last 10 evaluations, as the paper reports it."""

@@ -29,6 +29,7 @@ __all__ = [
     "make_replay_buffer",
     "make_networks",
     "make_td3_stepper",
+    "trainable",
     "make_prdc_loss",
     "make_td3bc_loss",
     "make_trainer",
@@ -115,6 +116,15 @@ def make_prdc_loss(
     return loss
 
 
+def trainable(params) -> list[torch.Tensor]:
+    """The parameters of a loss's parameter TensorDict, without its buffers.
+
+    The networks' normaliser (``loc``, ``scale``) is a buffer there: it is data, and an
+    optimiser must not own it.
+    """
+    return [p for p in params.values(True, True) if p.requires_grad]
+
+
 def make_td3bc_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
@@ -152,8 +162,8 @@ def make_td3_stepper(
     (11.2 ms against 12.6 ms per PRDC step on lineworld, CPU, 1 thread).
     """
     return PRDCOptimizationStepper(
-        torch.optim.Adam(loss.actor_network_params.values(True, True), lr=actor_lr, fused=True),
-        torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=critic_lr, fused=True),
+        torch.optim.Adam(trainable(loss.actor_network_params), lr=actor_lr, fused=True),
+        torch.optim.Adam(trainable(loss.qvalue_network_params), lr=critic_lr, fused=True),
         SoftUpdate(loss, tau=tau),
         policy_freq=policy_freq,
         overlap_search=overlap_search,
@@ -167,6 +177,7 @@ def make_trainer(
     *,
     eval_env=None,
     normalized_score=None,
+    goal_reward: float | None = None,
     logger: Logger | None = None,
     run_dir: str | Path | None = None,
     seed: int | None = None,
@@ -200,7 +211,7 @@ def make_trainer(
     )
     if eval_env is not None:
         trainer.evaluator = Evaluator(
-            loss_module.actor_network, eval_env, normalized_score,
+            loss_module.actor_network, eval_env, normalized_score, goal_reward=goal_reward,
             interval=eval_interval, episodes=eval_episodes, max_steps=eval_max_steps,
             history_path=None if run_dir is None else run_dir / "evaluations.csv",
         )

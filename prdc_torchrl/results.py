@@ -34,7 +34,6 @@ class RunResult:
     seed: int
     steps: list[int]
     scores: list[float]
-    success: list[float]
     path: Path
 
     @property
@@ -58,7 +57,6 @@ def collect_runs(roots: list[str | Path]) -> list[RunResult]:
                     task=info["task"], algorithm=info["algorithm"], seed=int(info["seed"]),
                     steps=[int(float(r["step"])) for r in rows],
                     scores=[float(r["normalized_score"]) for r in rows],
-                    success=[float(r["success_rate"]) for r in rows],
                     path=meta.parent,
                 )
             )
@@ -66,7 +64,7 @@ def collect_runs(roots: list[str | Path]) -> list[RunResult]:
 
 
 def summarize(runs: list[RunResult]) -> dict[tuple[str, str], dict[str, float]]:
-    """``(task, algorithm) -> {mean, std, seeds, min_success}`` over seeds."""
+    """``(task, algorithm) -> {mean, std, seeds}`` of the runs' final scores."""
     groups: dict[tuple[str, str], list[RunResult]] = defaultdict(list)
     for run in runs:
         groups[(run.task, run.algorithm)].append(run)
@@ -75,12 +73,7 @@ def summarize(runs: list[RunResult]) -> dict[tuple[str, str], dict[str, float]]:
         scores = [r.final_score for r in group]
         mean = sum(scores) / len(scores)
         std = math.sqrt(sum((s - mean) ** 2 for s in scores) / len(scores))
-        table[key] = {
-            "mean": mean,
-            "std": std,
-            "seeds": len(group),
-            "min_success": min(r.success[-1] for r in group if r.success),
-        }
+        table[key] = {"mean": mean, "std": std, "seeds": len(group)}
     return table
 
 

@@ -13,9 +13,9 @@ The run directory is ``runs/<task>/<algorithm>/seed_<seed>`` (``hydra.run.dir``)
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import hydra
@@ -23,12 +23,20 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from prdc_torchrl.configs import register_configs
 from prdc_torchrl.data import check_dims
 from prdc_torchrl.neighbors import dataset_normalizer
 from prdc_torchrl.pipeline import make_replay_buffer
-from prdc_torchrl.tasks import TASKS, close_task_names, make_eval_env, normalized_score
+from prdc_torchrl.tasks import (
+    TASKS,
+    close_task_names,
+    goal_reward,
+    make_eval_env,
+    normalized_score,
+)
 
 __all__ = ["build_trainer", "main", "train"]
 
@@ -39,9 +47,15 @@ register_configs()
 
 def _check_run_dir(run_dir: Path, resume: bool) -> Path | None:
     """The checkpoint to resume from, after checking the directory is usable."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=run_dir).close()
+    except OSError as err:
+        raise PermissionError(
+            f"The run directory {run_dir} is not writable ({err.strerror}); "
+            "choose another one with hydra.run.dir=..."
+        ) from err
     checkpoint = run_dir / "checkpoint"
-    if not os.access(run_dir, os.W_OK):
-        raise PermissionError(f"The run directory {run_dir} is not writable; set hydra.run.dir.")
     if checkpoint.exists() and not resume:
         raise FileExistsError(
             f"{run_dir} already holds a checkpoint. Pass resume=true to continue that run, "
@@ -71,7 +85,7 @@ def build_trainer(cfg: DictConfig, run_dir: str | Path, algorithm: str):
     resume_from = _check_run_dir(run_dir, cfg.resume)
 
     # Data: the dataset, its state normaliser, and the buffer the trainer samples.
-    data = instantiate(cfg.dataset, seed=cfg.seed)
+    data = instantiate(cfg.dataset)(seed=cfg.seed)
     normalizer = dataset_normalizer(data["observation"])
     replay_buffer = make_replay_buffer(data)
 
@@ -98,6 +112,7 @@ def build_trainer(cfg: DictConfig, run_dir: str | Path, algorithm: str):
         loss, replay_buffer, stepper,
         eval_env=eval_env,
         normalized_score=lambda ret: normalized_score(cfg.task.name, ret),
+        goal_reward=goal_reward(cfg.task.name),
         logger=logger, run_dir=run_dir, seed=cfg.seed,
     )
     (run_dir / "run.json").write_text(
@@ -131,8 +146,28 @@ def train(cfg: DictConfig, run_dir: str | Path, algorithm: str) -> dict:
         "last_evaluation": evaluator.history[-1] if evaluator and evaluator.history else None,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    if cfg.task.name.startswith("lineworld"):
+        from prdc_torchrl.envs.lineworld import plot_policy
+
+        plot_policy(_policy_function(trainer.loss_module.actor_network), str(run_dir / "policy.png"),
+                    title=f"{algorithm} on {cfg.task.name}")
+        print(f"policy plot: {run_dir / 'policy.png'}")
     print(f"final score (mean of the last 10 evaluations): {summary['final_score']:.2f}")
+    last = summary["last_evaluation"]
+    if last is not None and goal_reward(cfg.task.name) is not None:
+        reached = round(last["success_rate"] * cfg.trainer.eval_episodes)
+        print(f"goal reached in {reached}/{cfg.trainer.eval_episodes} evaluation episodes")
     return summary
+
+
+def _policy_function(actor):
+    """``states -> actions`` with the actor's mode, for plotting."""
+
+    def act(states: torch.Tensor) -> torch.Tensor:
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return actor(TensorDict(observation=states, batch_size=states.shape[:1]))["action"]
+
+    return act
 
 
 def _only_hydra_files(run_dir: Path) -> bool:
