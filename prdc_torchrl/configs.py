@@ -121,7 +121,7 @@ class TD3BCLossConfig(LossConfig):
 class PRDCTrainerConfig(TrainerConfig):
     """The offline trainer: :func:`prdc_torchrl.pipeline.make_trainer`."""
 
-    total_steps: int = 1_000_000
+    total_steps: int = "${task.total_steps}"  # type: ignore[assignment]
     batch_size: int = 256
     steps_per_batch: int = 100
     log_interval: int = 1000

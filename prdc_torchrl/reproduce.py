@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["PAPER_TABLE", "run_job", "reproduce_lineworld", "main"]
+__all__ = ["LINEWORLD_OVERRIDES", "PAPER_TABLE", "run_job", "reproduce_lineworld", "main"]
 
 DATASETS = ("easy", "medium", "hard", "superhard")
 ALGORITHMS = ("bear", "td3bc", "prdc")
@@ -35,6 +35,16 @@ PAPER_TABLE = {
     "superhard": {"bear": False, "td3bc": False, "prdc": True},
 }
 _STATE_GRID = torch.linspace(0.0, 101.0, 203).unsqueeze(-1)
+# One setting per algorithm for all four datasets (the paper gives none for lineworld):
+# - (64, 64) networks everywhere, BEAR's VAE included: the state is 1-D, and with the
+#   D4RL sizes the 60 jobs take hours on 2 cores (BEAR: 74 against 12 ms per step).
+# - BEAR's MMD-only warm-up lasts 10% of training, the fraction of the official code
+#   (100k of 1M steps); its D4RL default (40k) would outlast the 10k-step run.
+LINEWORLD_OVERRIDES = {
+    "prdc": ["network.hidden=[64,64]"],
+    "td3bc": ["network.hidden=[64,64]"],
+    "bear": ["network.hidden=[64,64]", "network.vae_hidden=[64,64]", "optim.warmup_steps=1000"],
+}
 
 
 def _compose(overrides: list[str]):
@@ -61,7 +71,7 @@ def run_job(job: dict) -> dict:
         f"trainer.total_steps={job['steps']}", f"trainer.eval_interval={job['steps']}",
         f"trainer.eval_episodes={job['episodes']}", "trainer.eval_max_steps=105",
         f"trainer.checkpoint_interval={job['steps']}", "trainer.progress_bar=false",
-        "logger=none", *job["overrides"],
+        "logger=none", *LINEWORLD_OVERRIDES[job["algorithm"]], *job["overrides"],
     ])
     start = time.perf_counter()
     trainer = build_trainer(cfg, run_dir, job["algorithm"])

@@ -23,12 +23,18 @@ from torchrl.objectives.utils import TargetNetUpdater
 from torchrl.record.loggers import Logger
 from torchrl.trainers import OptimizationStepper, Trainer, TrainerHookBase
 
-__all__ = ["MetricsStepper", "PRDCOptimizationStepper", "OfflineStepSource", "PRDCTrainer"]
+__all__ = ["clip_gradients", "MetricsStepper", "PRDCOptimizationStepper", "OfflineStepSource", "PRDCTrainer"]
 
 
-def _clip(parameters: list[torch.Tensor], trainer: Trainer) -> None:
+def clip_gradients(optimizer: optim.Optimizer, trainer: Trainer) -> None:
+    """Clips the gradients of ``optimizer``'s parameters as the trainer is configured.
+
+    ``trainer.clip_norm=None`` (the default, as in the paper) clips nothing;
+    ``clip_grad_norm`` chooses between clipping the total norm and each value.
+    """
     if trainer.clip_norm is None:
         return
+    parameters = [p for group in optimizer.param_groups for p in group["params"]]
     if trainer.clip_grad_norm:
         torch.nn.utils.clip_grad_norm_(parameters, trainer.clip_norm)
     else:
@@ -142,7 +148,7 @@ class PRDCOptimizationStepper(MetricsStepper):
 
         critic_loss, critic_meta = loss.qvalue_loss(sub_batch)
         critic_loss.backward()
-        _clip([p for g in self.optimizer_critic.param_groups for p in g["params"]], trainer)
+        clip_gradients(self.optimizer_critic, trainer)
         self.optimizer_critic.step()
         self.optimizer_critic.zero_grad(set_to_none=True)
         self._accumulate({"loss_qvalue": critic_loss, "q_pred": critic_meta["pred_value"]})
@@ -157,7 +163,7 @@ class PRDCOptimizationStepper(MetricsStepper):
                 actor_batch.set(loss.tensor_keys.nn_distance, found.get(keys.distance))
             actor_loss, actor_meta = loss.actor_loss(actor_batch)
             actor_loss.backward()
-            _clip([p for g in self.optimizer_actor.param_groups for p in g["params"]], trainer)
+            clip_gradients(self.optimizer_actor, trainer)
             self.optimizer_actor.step()
             self.optimizer_actor.zero_grad(set_to_none=True)
             self.target_net_updater.step()

@@ -19,7 +19,7 @@ from prdc_torchrl.tasks import (
 
 TASK_DIR = Path(__file__).resolve().parents[1] / "conf" / "task"
 NUMBERS = {"alpha", "beta", "reward_scale", "reward_shift", "critic_lr", "discount"}
-SCHEMA = {"name", "dataset"} | NUMBERS
+SCHEMA = {"name", "dataset", "total_steps"} | NUMBERS
 
 
 def _task_configs():
@@ -33,6 +33,8 @@ def test_every_task_config_has_exactly_the_schema_keys_and_its_file_name():
         assert set(config) == SCHEMA, stem
         assert config["name"] == stem
         assert all(isinstance(config[key], float) for key in NUMBERS), stem
+        # The paper trains 1M steps on D4RL and 10k steps on lineworld.
+        assert config["total_steps"] == (10_000 if stem.startswith("lineworld") else 1_000_000)
 
 
 def test_task_configs_hold_the_papers_hyper_parameters():

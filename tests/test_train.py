@@ -46,7 +46,7 @@ def test_every_task_config_composes_and_every_key_reaches_an_argument(task):
         node.pop("_partial_", None)
         # bind_partial raises TypeError on any key that is not a parameter.
         inspect.signature(target).bind_partial(**node)
-    unresolved = json.dumps(OmegaConf.to_container(cfg, resolve=False))
+    unresolved = json.dumps(OmegaConf.to_container(composed(f"task={task}"), resolve=False))
     for key in cfg.task:
         assert key == "name" or f"${{task.{key}}}" in unresolved, f"task.{key} reaches nothing"
 
@@ -66,6 +66,7 @@ def test_task_list_matches_the_task_registry():
 def test_paper_defaults_of_the_trainer_and_optimiser():
     cfg = composed("task=hopper-medium-v2")
     assert cfg.trainer.total_steps == 1_000_000 and cfg.trainer.batch_size == 256
+    assert composed("task=lineworld-hard").trainer.total_steps == 10_000
     assert cfg.optim.actor_lr == 3e-4 and cfg.optim.critic_lr == 3e-4
     assert (cfg.optim.tau, cfg.optim.policy_freq) == (0.005, 2)
     assert (cfg.loss.policy_noise, cfg.loss.noise_clip, cfg.loss.k) == (0.2, 0.5, 1)
@@ -144,6 +145,18 @@ def test_missing_dataset_file_fails_and_leaves_no_checkpoint(tmp_path):
     with pytest.raises(DatasetNotFoundError, match="missing.hdf5"):
         build_trainer(cfg, tmp_path / "run", "prdc")
     assert not (tmp_path / "run" / "checkpoint").exists()
+
+
+def test_cli_failure_before_training_leaves_no_run_directory(tmp_path):
+    run_dir = tmp_path / "run"
+    result = subprocess.run(
+        [sys.executable, "-m", "prdc_torchrl.train", "task=hopper-medium-v2",
+         f"dataset.path={tmp_path / 'missing.hdf5'}", f"hydra.run.dir={run_dir}"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode != 0
+    assert "missing.hdf5 does not exist" in result.stderr
+    assert not run_dir.exists()
 
 
 def test_dataset_that_does_not_match_the_env_fails(tmp_path):

@@ -7,3 +7,4 @@ reward_scale: 10000.0
 reward_shift: -1.0
 critic_lr: 1.0e-3
 discount: 0.995
+total_steps: 1000000

@@ -7,3 +7,4 @@ reward_scale: 1.0
 reward_shift: 0.0
 critic_lr: 3.0e-4
 discount: 0.99
+total_steps: 1000000
