@@ -45,6 +45,7 @@ from torchrl.trainers.algorithms.configs.objectives import LossConfig
 
 from prdc_torchrl.baselines import BCLoss, BEARLoss, BEARVAE, bear_mmd
 from prdc_torchrl.models import make_actor, make_qvalue, normalized_input
+from prdc_torchrl.pipeline import fused_adam
 from prdc_torchrl.trainer import MetricsStepper, clip_gradients
 
 __all__ = [
@@ -635,14 +636,10 @@ class CQLOptimizationStepper(BaselineOptimizationStepper):
         )
 
 
-def _adam(params, lr: float) -> optim.Adam:
-    return optim.Adam(list(params), lr=lr)
-
-
 def make_bc_stepper(loss: BCLoss, *, lr: float = 3e-4) -> BCOptimizationStepper:
     """Adam on the BC actor."""
     return BCOptimizationStepper(
-        loss, {"actor": _adam(loss.actor_network_params.values(True, True), lr)}
+        loss, {"actor": fused_adam(loss.actor_network_params.values(True, True), lr)}
     )
 
 
@@ -660,10 +657,10 @@ def make_bear_stepper(
     return BEAROptimizationStepper(
         loss,
         {
-            "vae": _adam(loss.vae_network_params.values(True, True), vae_lr),
-            "qvalue": _adam(loss.qvalue_network_params.values(True, True), critic_lr),
-            "actor": _adam(loss.actor_network_params.values(True, True), actor_lr),
-            "alpha": _adam([loss.log_alpha], alpha_lr),
+            "vae": fused_adam(loss.vae_network_params.values(True, True), vae_lr),
+            "qvalue": fused_adam(loss.qvalue_network_params.values(True, True), critic_lr),
+            "actor": fused_adam(loss.actor_network_params.values(True, True), actor_lr),
+            "alpha": fused_adam([loss.log_alpha], alpha_lr),
         },
         target_net_updater=SoftUpdate(loss, tau=tau),
         warmup_steps=warmup_steps,
@@ -685,7 +682,7 @@ def make_iql_stepper(
     from ``actor_lr`` to 0 over that many steps (:class:`~torch.optim.lr_scheduler.
     CosineAnnealingLR`), as in the official code; ``None`` keeps it constant.
     """
-    actor_optimizer = _adam(loss.actor_network_params.values(True, True), actor_lr)
+    actor_optimizer = fused_adam(loss.actor_network_params.values(True, True), actor_lr)
     schedulers = {}
     if actor_cosine_steps is not None:
         schedulers["actor"] = optim.lr_scheduler.CosineAnnealingLR(
@@ -694,8 +691,8 @@ def make_iql_stepper(
     return IQLOptimizationStepper(
         loss,
         {
-            "value": _adam(loss.value_network_params.values(True, True), value_lr),
-            "qvalue": _adam(loss.qvalue_network_params.values(True, True), critic_lr),
+            "value": fused_adam(loss.value_network_params.values(True, True), value_lr),
+            "qvalue": fused_adam(loss.qvalue_network_params.values(True, True), critic_lr),
             "actor": actor_optimizer,
         },
         schedulers=schedulers,
@@ -717,13 +714,13 @@ def make_cql_stepper(
     The temperature gets no optimiser when the loss has ``fixed_alpha``.
     """
     optimizers = {
-        "actor": _adam(loss.actor_network_params.values(True, True), actor_lr),
-        "qvalue": _adam(loss.qvalue_network_params.values(True, True), critic_lr),
+        "actor": fused_adam(loss.actor_network_params.values(True, True), actor_lr),
+        "qvalue": fused_adam(loss.qvalue_network_params.values(True, True), critic_lr),
     }
     if not loss.fixed_alpha:
-        optimizers["alpha"] = _adam([loss.log_alpha], alpha_lr)
+        optimizers["alpha"] = fused_adam([loss.log_alpha], alpha_lr)
     if loss.with_lagrange:
-        optimizers["alpha_prime"] = _adam([loss.log_alpha_prime], alpha_prime_lr)
+        optimizers["alpha_prime"] = fused_adam([loss.log_alpha_prime], alpha_prime_lr)
     return CQLOptimizationStepper(loss, optimizers, target_net_updater=SoftUpdate(loss, tau=tau))
 
 

@@ -73,8 +73,8 @@ class OptimConfig(ConfigBase):
     critic_lr: float = "${task.critic_lr}"  # type: ignore[assignment]
     policy_freq: int = 2
     tau: float = 0.005
-    # Searching during the critic step costs more than it hides when the search is
-    # cheap (16.0 against 12.6 ms per step on lineworld); see benchmarks/.
+    # Searching during the critic step measured no gain on 2 busy cores (16.0 against
+    # 12.6 ms per step on lineworld; equal at N=1M, benchmarks/step_ratio.py).
     overlap_search: bool = False
     _target_: str = "prdc_torchrl.pipeline.make_td3_stepper"
     _partial_: bool = True
@@ -92,12 +92,15 @@ class PRDCLossConfig(LossConfig):
     k: int = 1
     k_mode: str = "kth"
     backend: str = "auto"
+    kdtree_workers: int = 1
+    chunk_size: int = 131072
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     loss_function: str = "l2"
     gamma: float = "${task.discount}"  # type: ignore[assignment]
-    # A loop over the twin critics beats torch.vmap for these small networks on the
-    # CPU (12.6 ms against 15.9 ms per PRDC step on lineworld, 1 thread).
+    # A loop over the twin critics instead of torch.vmap: the same numbers, and on
+    # this 2-core CPU neither is consistently faster (loop 12.6 against vmap 15.9
+    # ms per step in one run; vmap 3-10% faster in benchmarks/profile_step.py).
     deactivate_vmap: bool = True
     _target_: str = "prdc_torchrl.pipeline.make_prdc_loss"
     _partial_: bool = True

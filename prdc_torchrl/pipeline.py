@@ -29,7 +29,7 @@ __all__ = [
     "make_replay_buffer",
     "make_networks",
     "make_td3_stepper",
-    "trainable",
+    "fused_adam",
     "make_prdc_loss",
     "make_td3bc_loss",
     "make_trainer",
@@ -95,6 +95,8 @@ def make_prdc_loss(
     k: int = 1,
     k_mode: str = "kth",
     backend: str = "auto",
+    kdtree_workers: int = 1,
+    chunk_size: int = 131072,
     policy_noise: float = 0.2,
     noise_clip: float = 0.5,
     loss_function: str = "l2",
@@ -105,7 +107,7 @@ def make_prdc_loss(
     storage_device = replay_buffer.storage.device
     neighbors = NearestNeighborTransform(
         beta=beta, normalizer=normalizer, k=k, k_mode=k_mode, backend=backend,
-        device=storage_device,
+        device=storage_device, kdtree_workers=kdtree_workers, chunk_size=chunk_size,
     ).attach(replay_buffer)
     loss = PRDCLoss(
         networks["actor"], networks["qvalue"], neighbors=neighbors,
@@ -116,13 +118,15 @@ def make_prdc_loss(
     return loss
 
 
-def trainable(params) -> list[torch.Tensor]:
-    """The parameters of a loss's parameter TensorDict, without its buffers.
+def fused_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam, fused, on the trainable tensors of ``params`` (buffers left out).
 
-    The networks' normaliser (``loc``, ``scale``) is a buffer there: it is data, and an
-    optimiser must not own it.
+    A loss's parameter TensorDict also holds the networks' normaliser (``loc``,
+    ``scale``) as buffers: they are data, and an optimiser must not own them. The fused
+    kernel is the same update in one call instead of one per tensor (11.2 ms against
+    12.6 ms per PRDC step on lineworld, CPU, 1 thread).
     """
-    return [p for p in params.values(True, True) if p.requires_grad]
+    return torch.optim.Adam([p for p in params if p.requires_grad], lr=lr, fused=True)
 
 
 def make_td3bc_loss(
@@ -156,14 +160,10 @@ def make_td3_stepper(
     tau: float = 0.005,
     overlap_search: bool = False,
 ) -> PRDCOptimizationStepper:
-    """Adam on actor and critics, stepped in the official TD3 order.
-
-    Adam is the fused kernel: the same update, in one call instead of one per tensor
-    (11.2 ms against 12.6 ms per PRDC step on lineworld, CPU, 1 thread).
-    """
+    """Adam on actor and critics, stepped in the official TD3 order."""
     return PRDCOptimizationStepper(
-        torch.optim.Adam(trainable(loss.actor_network_params), lr=actor_lr, fused=True),
-        torch.optim.Adam(trainable(loss.qvalue_network_params), lr=critic_lr, fused=True),
+        fused_adam(loss.actor_network_params.values(True, True), actor_lr),
+        fused_adam(loss.qvalue_network_params.values(True, True), critic_lr),
         SoftUpdate(loss, tau=tau),
         policy_freq=policy_freq,
         overlap_search=overlap_search,

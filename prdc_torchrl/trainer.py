@@ -95,7 +95,8 @@ class PRDCOptimizationStepper(MetricsStepper):
     Keyword Args:
         policy_freq (int): critic steps per actor step. Defaults to ``2``.
         overlap_search (bool): run the neighbour search during the critic step.
-            Defaults to ``True``.
+            Defaults to ``False``: on 2 busy cores it measured no gain (see
+            ``benchmarks/``); it pays only with a free core.
     """
 
     def __init__(
@@ -105,7 +106,7 @@ class PRDCOptimizationStepper(MetricsStepper):
         target_net_updater: TargetNetUpdater,
         *,
         policy_freq: int = 2,
-        overlap_search: bool = True,
+        overlap_search: bool = False,
     ) -> None:
         if policy_freq < 1:
             raise ValueError(f"policy_freq must be >= 1, got {policy_freq}.")

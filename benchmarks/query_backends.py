@@ -1,0 +1,327 @@
+"""Neighbour-search backends of NearestNeighborTransform: query time, build, memory, exactness.
+
+What is timed: ``NearestNeighborTransform.query(observation, action)`` for one batch
+of 256 queries (the whole call: key construction, the search, the gathers of the
+neighbour's action/observation, the output TensorDict). Queries use dataset states;
+their actions follow three regimes (see ``_common.regime_actions``):
+
+- near: the dataset action of the same row + N(0, 0.1^2), clipped to [-1, 1];
+- mid:  + N(0, 0.3^2), clipped;
+- far:  uniform in [-1, 1].
+
+Every configuration sees the same 256 queries in each repetition; the order of the
+configurations rotates between repetitions; the table reports medians.
+
+Configurations: ``kdtree`` with ``kdtree_workers=1`` (the library default) and ``-1``
+(the official code's), ``torch`` (chunked float32 GEMM, default ``chunk_size``) and,
+as experiments that the library does not offer as options:
+
+- ``torch chunk=16384``: the same backend with a cache-sized chunk;
+- ``kdtree+ub``: cKDTree queried with ``distance_upper_bound`` set from each query's
+  own dataset row. The batch's states are dataset states, so the row it was sampled
+  from is at distance ``||pi(s) - a_row||`` and bounds the nearest distance: pruning
+  with it is exact. Queries are sorted by that bound and searched in 4 groups, each
+  with its group's largest bound (scipy takes a scalar bound).
+
+Exactness: on a subsample of queries per regime, every configuration's index is
+compared with a float64 brute-force oracle written here (explicit differences, no
+GEMM). An index that differs is accepted only as an exact tie (same float64
+distance).
+
+Memory: at N=2M, M=37 (AntMaze-sized keys: obs 29 + act 8), for each backend the
+build time, the resident-set growth (retained after build, and the peak during it,
+from /proc/self/status) and the bytes of the arrays the index holds.
+
+Run: ``python benchmarks/query_backends.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import time
+
+import numpy as np
+import torch
+
+from _common import (
+    BETA,
+    REGIMES,
+    NearestNeighborTransform,
+    dataset_normalizer,
+    machine_line,
+    median,
+    print_table,
+    regime_actions,
+    rss_bytes,
+    synthetic_dataset,
+)
+
+BATCH = 256
+
+
+def peak_rss_reset() -> None:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+
+
+def peak_rss() -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return -1
+
+
+def oracle(keys64: torch.Tensor, queries64: torch.Tensor, rows: int = 8192):
+    """Float64 brute force: nearest key index and distance, by explicit differences."""
+    best_d = torch.full((queries64.shape[0],), float("inf"), dtype=torch.float64)
+    best_i = torch.zeros(queries64.shape[0], dtype=torch.int64)
+    for start in range(0, keys64.shape[0], rows):
+        chunk = keys64[start : start + rows]
+        d = (queries64.unsqueeze(1) - chunk.unsqueeze(0)).pow(2).sum(-1)
+        m, i = d.min(-1)
+        better = m < best_d
+        best_d = torch.where(better, m, best_d)
+        best_i = torch.where(better, i + start, best_i)
+    return best_i, best_d.sqrt()
+
+
+class UpperBoundKDTree:
+    """Experiment: cKDTree pruned by each query's own-row distance (exact, see module doc)."""
+
+    def __init__(self, transform: NearestNeighborTransform, groups: int = 4) -> None:
+        self.t = transform
+        self.tree = transform._index.tree
+        self.groups = groups
+
+    def query(self, observation, action, own_action):
+        keys = self.t.make_keys(observation, action).numpy()
+        own = (action.double() - own_action.double()).norm(dim=-1).numpy()
+        index = np.empty(keys.shape[0], dtype=np.int64)
+        distance = np.empty(keys.shape[0])
+        order = np.argsort(own)
+        for group in np.array_split(order, self.groups):
+            bound = own[group].max() * (1 + 1e-6) + 1e-9
+            d, i = self.tree.query(keys[group], k=[1], workers=1, distance_upper_bound=bound)
+            index[group], distance[group] = i[:, 0], d[:, 0]
+        missing = index >= self.tree.n  # cannot happen; guards the rounding margin
+        if missing.any():
+            d, i = self.tree.query(keys[missing], k=[1], workers=1)
+            index[missing], distance[missing] = i[:, 0], d[:, 0]
+        index_t = torch.from_numpy(index)
+        return {
+            "index": index_t,
+            "action": self.t._actions[index_t],
+            "distance": torch.from_numpy(distance).float(),
+        }
+
+
+def make_configs(data, normalizer, quick: bool):
+    builds = {}
+    t0 = time.perf_counter()
+    kd = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend="kdtree").build(data)
+    builds["kdtree"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    th = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend="torch").build(data)
+    builds["torch"] = time.perf_counter() - t0
+    th_small = NearestNeighborTransform(
+        beta=BETA, normalizer=normalizer, backend="torch", chunk_size=16384
+    )
+    # Shares the built torch index; only the chunk size differs.
+    th_small._index = th._index.__class__.__new__(th._index.__class__)
+    th_small._index.__dict__.update(th._index.__dict__, chunk_size=16384)
+    th_small._observations, th_small._actions = th._observations, th._actions
+    th_small._source, th_small._stale = th._source, False
+    ub = UpperBoundKDTree(kd)
+
+    def kd_query(workers):
+        def q(obs, act, own):
+            kd._index.workers = workers
+            return kd.query(obs, act)
+
+        return q
+
+    configs = {
+        "kdtree w=1": kd_query(1),
+        "kdtree w=-1": kd_query(-1),
+        "torch": lambda obs, act, own: th.query(obs, act),
+        "torch chunk=16384": lambda obs, act, own: th_small.query(obs, act),
+        "kdtree+ub (exp.)": ub.query,
+    }
+    auto = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend="auto")
+    return configs, builds, auto.resolved_backend(), kd
+
+
+def time_queries(data, configs, reps: dict, seed: int = 1):
+    g = torch.Generator().manual_seed(seed)
+    n = data.shape[0]
+    obs_all, act_all = data["observation"], data["action"]
+    times = {(r, c): [] for r in REGIMES for c in configs}
+    names = list(configs)
+    max_reps = max(reps.values())
+    for rep in range(max_reps):
+        for regime in REGIMES:
+            idx = torch.randint(0, n, (BATCH,), generator=g)
+            obs, own = obs_all[idx], act_all[idx]
+            act = regime_actions(own, regime, g)
+            order = names[rep % len(names) :] + names[: rep % len(names)]
+            for name in order:
+                if rep >= reps[name]:
+                    continue
+                t0 = time.perf_counter()
+                configs[name](obs, act, own)
+                times[(regime, name)].append(time.perf_counter() - t0)
+    return times
+
+
+def exactness(data, normalizer, configs, kd, n_queries: int, seed: int = 2):
+    g = torch.Generator().manual_seed(seed)
+    obs_all, act_all = data["observation"], data["action"]
+    # The oracle's keys, computed here in float64 (not with the transform's make_keys).
+    loc = normalizer.loc.double()
+    scale = normalizer.scale.double()
+    keys64 = torch.cat([BETA * (obs_all.double() - loc) / scale, act_all.double()], -1)
+    rows = []
+    for regime in REGIMES:
+        idx = torch.randint(0, data.shape[0], (n_queries,), generator=g)
+        obs, own = obs_all[idx], act_all[idx]
+        act = regime_actions(own, regime, g)
+        q64 = torch.cat([BETA * (obs.double() - loc) / scale, act.double()], -1)
+        ref_i, ref_d = oracle(keys64, q64)
+        for name, fn in configs.items():
+            out = fn(obs, act, own)
+            got = out["index"].reshape(-1)
+            same = got == ref_i
+            got_d = (q64 - keys64[got]).pow(2).sum(-1).sqrt()
+            ties = (~same) & (got_d == ref_d)
+            rows.append(
+                {
+                    "regime": regime,
+                    "config": name,
+                    "queries": n_queries,
+                    "same index": int(same.sum()),
+                    "exact ties": int(ties.sum()),
+                    "wrong": int((~same & ~ties).sum()),
+                    "max |d - d_oracle| (f32 out)": float(
+                        (out["distance"].reshape(-1).double() - ref_d).abs().max()
+                    ),
+                }
+            )
+    return rows
+
+
+def memory_child(backend: str, n: int, obs_dim: int, act_dim: int) -> dict:
+    """Builds one index in this (fresh) process and measures it."""
+    data = synthetic_dataset(n, obs_dim, act_dim, seed=3)
+    normalizer = dataset_normalizer(data["observation"])
+    g = torch.Generator().manual_seed(4)
+    idx = torch.randint(0, n, (BATCH,), generator=g)
+    obs = data["observation"][idx]
+    act = regime_actions(data["action"][idx], "near", g)
+    gc.collect()
+    before = rss_bytes()
+    peak_rss_reset()
+    t0 = time.perf_counter()
+    t = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend=backend).build(data)
+    build_s = time.perf_counter() - t0
+    peak = peak_rss()
+    after = rss_bytes()
+    if backend == "kdtree":
+        tree = t._index.tree
+        held = tree.data.nbytes + tree.indices.nbytes
+        what = f"tree.data + tree.indices (+{tree.size} nodes)"
+    else:
+        ix = t._index
+        held = ix.keys64.nbytes + ix.keys32.nbytes + ix.sq_norms32.nbytes
+        what = "keys64 + keys32 + sq_norms32"
+    q_t = []
+    for _ in range(5 if backend == "kdtree" else 1):
+        t0 = time.perf_counter()
+        t.query(obs, act)
+        q_t.append(time.perf_counter() - t0)
+    return {
+        "backend": backend,
+        "N": n,
+        "M": obs_dim + act_dim,
+        "build s": build_s,
+        "RSS retained MiB": (after - before) / 2**20,
+        "RSS peak MiB": (peak - before) / 2**20,
+        "held arrays MiB": held / 2**20,
+        "held": what,
+        "near query ms": median(q_t) * 1e3,
+    }
+
+
+def memory_section(n: int, obs_dim: int, act_dim: int, threads: int):
+    """One fresh subprocess per backend, so that RSS deltas do not mix."""
+    import json
+    import subprocess
+    import sys
+
+    rows = []
+    for backend in ("kdtree", "torch"):
+        out = subprocess.run(
+            [sys.executable, __file__, "--memory-child", backend, str(n), str(obs_dim),
+             str(act_dim), "--threads", str(threads)],
+            check=True, capture_output=True, text=True,
+        ).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes, < 1 min")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--memory-child", nargs=4, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    if args.memory_child:
+        import json
+
+        backend, n, o, a = args.memory_child
+        print(json.dumps(memory_child(backend, int(n), int(o), int(a))))
+        return
+    if args.quick:
+        n, n_mem, reps_kd, reps_torch, n_exact = 50_000, 100_000, 5, 3, 32
+    else:
+        n, n_mem, reps_kd, reps_torch, n_exact = 1_000_000, 2_000_000, 15, 3, 64
+    print(machine_line())
+    print(f"N={n}, M=23 (obs 17 + act 6), beta={BETA}, batch={BATCH}\n")
+    data = synthetic_dataset(n, 17, 6)
+    normalizer = dataset_normalizer(data["observation"])
+    configs, builds, auto, kd = make_configs(data, normalizer, args.quick)
+    print(f"build time: kdtree {builds['kdtree']:.2f} s, torch {builds['torch']:.2f} s; "
+          f"'auto' resolves to {auto!r} on the CPU\n")
+
+    reps = {c: (reps_torch if c.startswith("torch") else reps_kd) for c in configs}
+    times = time_queries(data, configs, reps)
+    rows = []
+    for name in configs:
+        row = {"config": name, "reps": reps[name]}
+        for regime in REGIMES:
+            row[f"{regime} ms"] = median(times[(regime, name)]) * 1e3
+        rows.append(row)
+    print("query time per 256-batch (median over reps, ms)")
+    print_table(rows)
+
+    print(f"\nexactness vs float64 brute-force oracle ({n_exact} queries per regime)")
+    ex = exactness(data, normalizer, configs, kd, n_exact)
+    print_table(ex)
+    all_ok = all(r["wrong"] == 0 for r in ex)
+    print(f"EXACTNESS: {'all configurations exact' if all_ok else 'MISMATCH FOUND'}")
+
+    del data, configs, kd
+    gc.collect()
+    print(f"\nindex build and memory at N={n_mem}, M=37 (obs 29 + act 8)")
+    print("(each backend built in a fresh subprocess; the query is one near-regime batch)")
+    print_table(memory_section(n_mem, 29, 8, args.threads))
+    print("\n" + machine_line())
+
+
+if __name__ == "__main__":
+    main()

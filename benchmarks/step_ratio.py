@@ -1,0 +1,232 @@
+"""PRDC step vs TD3+BC step through the full TorchRL pipeline, and their ratio.
+
+Both algorithms are built with the library's factories on the same data and from the
+same initial weights: ``make_networks`` -> ``make_prdc_loss`` (PRDCLoss +
+NearestNeighborTransform attached to the replay buffer) or ``make_td3bc_loss``
+(TorchRL's TD3BCLoss) -> ``make_td3_stepper`` (PRDCOptimizationStepper, fused Adam,
+policy_freq 2, SoftUpdate tau 0.005). Each has its own ``make_replay_buffer`` buffer
+(PRDC's carries the transform, as in ``prdc-train``).
+
+What is timed, per step: ``batch = rb.sample(256)`` (through the buffer's transforms)
+``+ stepper.step(trainer, batch)`` (critic step every call; actor step, neighbour search
+and soft update every 2nd call): exactly what ``PRDCTrainer`` runs per step, minus its
+hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_num_threads(1)``.
+
+(a) a real training run: TD3+BC, PRDC (overlap off) and PRDC (overlap on) train from
+    the same initial weights, interleaved in segments; each segment reports ms/step of
+    each arm, the ratios and PRDC's mean ``nn_distance`` (the distance from
+    ``(beta z(s), pi(s))`` to its neighbour, logged by the stepper). The random initial
+    policy is far from the data and comes nearer as it trains.
+
+(b) synthetic regimes. The search must see queries of a given regime while everything
+    else stays the cost of a real step. For this, the PRDC loss's ``policy_action``
+    (the no-grad ``pi(s)`` whose neighbour the actor loss uses; the stepper calls it for
+    ``overlap_search``, the loss otherwise) is wrapped: it still runs the real actor
+    forward (its cost is kept), then returns the batch's dataset actions perturbed as
+    in the regime (near: + N(0, 0.1^2), mid: + N(0, 0.3^2), clipped; far: uniform in
+    [-1, 1]). The neighbour search, the actor loss (gradient through the real
+    ``pi(s)``, towards the neighbour of the perturbed action), the optimisers and the
+    target update are the real ones; only the BC target is meaningless. The mean
+    ``nn_distance`` of each regime is printed, to place (a)'s segments among them.
+    Blocks of steps of each arm are interleaved (order rotating), repeated, and the
+    medians of ms/step and of the per-repetition ratio PRDC/TD3+BC are reported.
+
+Run: ``python benchmarks/step_ratio.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from _common import (
+    BATCH,
+    REGIMES,
+    build,
+    dataset_normalizer,
+    fake_trainer,
+    machine_line,
+    make_networks,
+    median,
+    print_table,
+    regime_actions,
+    synthetic_dataset,
+)
+
+
+class Arm:
+    """One algorithm/configuration: a loss, its stepper, its buffer."""
+
+    def __init__(self, name, data, normalizer, networks, algo, backend="kdtree",
+                 overlap=False, workers=None, deactivate_vmap=True):
+        self.name = name
+        self.loss, self.stepper, self.rb = build(
+            data, algo, backend=backend, overlap_search=overlap, kdtree_workers=workers,
+            networks=networks, normalizer=normalizer, deactivate_vmap=deactivate_vmap,
+        )
+        self.trainer = fake_trainer(self.loss)
+
+    def run(self, steps: int) -> float:
+        """Seconds per step over ``steps`` steps (an even number: whole actor cycles)."""
+        sample, step, trainer = self.rb.sample, self.stepper.step, self.trainer
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step(trainer, sample(BATCH))
+        return (time.perf_counter() - t0) / steps
+
+    def set_regime(self, regime: str | None) -> None:
+        loss = self.loss
+        loss.__dict__.pop("policy_action", None)
+        if regime is None:
+            return
+        real = type(loss).policy_action
+
+        def policy_action(tensordict):
+            real(loss, tensordict)  # the real no-grad actor forward: its cost is kept
+            return regime_actions(tensordict.get("action"), regime)
+
+        loss.__dict__["policy_action"] = policy_action
+
+    def configure(self, overlap: bool | None = None, workers: int | None = None) -> None:
+        if overlap is not None:
+            self.stepper.overlap_search = overlap
+        if workers is not None:
+            self.loss.neighbors.kdtree_workers = workers
+            self.loss.neighbors._index.workers = workers
+
+    def close(self):
+        self.stepper.shutdown()
+
+
+def training_run(data, normalizer, networks, segments: int, seg_steps: int):
+    arms = [
+        Arm("td3bc", data, normalizer, networks, "td3bc"),
+        Arm("prdc kd ovl=F", data, normalizer, networks, "prdc", overlap=False),
+        Arm("prdc kd ovl=T", data, normalizer, networks, "prdc", overlap=True),
+    ]
+    rows = []
+    totals = {a.name: 0.0 for a in arms}
+    for seg in range(segments):
+        ms, dist = {}, {}
+        order = arms[seg % 3 :] + arms[: seg % 3]
+        for arm in order:
+            ms[arm.name] = arm.run(seg_steps) * 1e3
+            totals[arm.name] += ms[arm.name] * seg_steps / 1e3
+            metrics = arm.stepper.pop_metrics()
+            if "nn_distance" in metrics:
+                dist[arm.name] = float(metrics["nn_distance"])
+        rows.append({
+            "steps": f"{seg * seg_steps}-{(seg + 1) * seg_steps}",
+            "nn_dist F": dist["prdc kd ovl=F"],
+            "nn_dist T": dist["prdc kd ovl=T"],
+            "td3bc ms": ms["td3bc"],
+            "prdc F ms": ms["prdc kd ovl=F"],
+            "prdc T ms": ms["prdc kd ovl=T"],
+            "ratio F": ms["prdc kd ovl=F"] / ms["td3bc"],
+            "ratio T": ms["prdc kd ovl=T"] / ms["td3bc"],
+        })
+        print(f"  segment {seg + 1}/{segments} done", flush=True)
+    for arm in arms:
+        arm.close()
+    return rows, totals
+
+
+def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regimes):
+    td3 = Arm("td3bc", data, normalizer, networks, "td3bc")
+    kd = Arm("prdc kdtree", data, normalizer, networks, "prdc", backend="kdtree")
+    th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch")
+    # (label, arm, overlap, kdtree workers, regimes)
+    configs = [
+        ("kdtree w=1 ovl=F", kd, False, 1, REGIMES),
+        ("kdtree w=1 ovl=T", kd, True, 1, REGIMES),
+        ("kdtree w=-1 ovl=F", kd, False, -1, REGIMES),
+        ("kdtree w=-1 ovl=T", kd, True, -1, REGIMES),
+        ("torch ovl=F", th, False, None, torch_regimes),
+        ("torch ovl=T", th, True, None, torch_regimes),
+    ]
+    # warm-up
+    td3.run(20)
+    for arm in (kd, th):
+        arm.set_regime("near")
+        arm.run(2 if arm is th else 20)
+        arm.stepper.pop_metrics()
+    ms = {}
+    ratio = {}
+    dist = {}
+    for rep in range(reps):
+        for regime in REGIMES:
+            base = td3.run(steps["td3bc"])
+            td3.stepper.pop_metrics()
+            ms.setdefault(("td3bc", regime), []).append(base * 1e3)
+            order = configs[rep % len(configs) :] + configs[: rep % len(configs)]
+            for label, arm, overlap, workers, regs in order:
+                if regime not in regs:
+                    continue
+                arm.configure(overlap=overlap, workers=workers)
+                arm.set_regime(regime)
+                n = steps["torch"] if arm is th else steps[regime]
+                t = arm.run(n)
+                m = arm.stepper.pop_metrics()
+                ms.setdefault((label, regime), []).append(t * 1e3)
+                ratio.setdefault((label, regime), []).append(t / base)
+                dist.setdefault(regime, []).append(float(m["nn_distance"]))
+        print(f"  repetition {rep + 1}/{reps} done", flush=True)
+    for arm in (td3, kd, th):
+        arm.close()
+    rows = [{"config": "td3bc", **{f"{r} ms": median(ms[("td3bc", r)]) for r in REGIMES}}]
+    for label, _, _, _, regs in configs:
+        row = {"config": label}
+        for r in REGIMES:
+            row[f"{r} ms"] = median(ms[(label, r)]) if r in regs else "-"
+            row[f"{r} ratio"] = median(ratio[(label, r)]) if r in regs else "-"
+        rows.append(row)
+    return rows, {r: median(dist[r]) for r in REGIMES}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes, < 1 min")
+    parser.add_argument("--skip-training", action="store_true", help="only the regimes (b)")
+    parser.add_argument("--skip-regimes", action="store_true", help="only the training run (a)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    if args.quick:
+        n, segments, seg_steps, reps = 50_000, 3, 40, 2
+        steps = {"td3bc": 40, "near": 40, "mid": 40, "far": 20, "torch": 4}
+        torch_regimes = ("near",)
+    else:
+        n, segments, seg_steps, reps = 1_000_000, 12, 250, 3
+        steps = {"td3bc": 100, "near": 100, "mid": 100, "far": 40, "torch": 10}
+        torch_regimes = ("near", "far")
+    print(machine_line())
+    print(f"N={n}, obs 17 + act 6 (M=23), batch {BATCH}, torch threads 1\n")
+    data = synthetic_dataset(n, 17, 6)
+    normalizer = dataset_normalizer(data["observation"])
+    torch.manual_seed(0)
+    networks = make_networks(17, 6, normalizer)
+
+    if not args.skip_training:
+        print(f"(a) training run: {segments} segments x {seg_steps} steps per arm, interleaved")
+        rows, totals = training_run(data, normalizer, networks, segments, seg_steps)
+        print_table(rows)
+        total_steps = segments * seg_steps
+        print("whole run: " + ", ".join(
+            f"{k} {v / total_steps * 1e3:.2f} ms/step" for k, v in totals.items()))
+        print(f"whole-run ratio PRDC/TD3+BC: ovl=F {totals['prdc kd ovl=F'] / totals['td3bc']:.2f}, "
+              f"ovl=T {totals['prdc kd ovl=T'] / totals['td3bc']:.2f}\n")
+
+    if not args.skip_regimes:
+        print(f"(b) synthetic regimes: {reps} repetitions, steps per block {steps}")
+        rows, dist = regimes_run(data, normalizer, networks, reps, steps, torch_regimes)
+        print("ms/step (median) and PRDC/TD3+BC ratio (median of per-repetition ratios)")
+        columns = ["config"] + [f"{r} {c}" for r in REGIMES for c in ("ms", "ratio")]
+        print_table(rows, columns)
+        print("mean nn_distance of the regimes' queries: "
+              + ", ".join(f"{r} {d:.3f}" for r, d in dist.items()))
+    print("\n" + machine_line())
+
+
+if __name__ == "__main__":
+    main()
