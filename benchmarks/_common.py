@@ -15,7 +15,6 @@ import time
 import types
 from pathlib import Path
 
-import numpy as np
 import torch
 from tensordict import TensorDict
 
@@ -24,7 +23,7 @@ _ROOT = Path(__file__).resolve().parent.parent
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
-from prdc_torchrl.neighbors import NearestNeighborTransform, dataset_normalizer  # noqa: E402
+from prdc_torchrl.neighbors import dataset_normalizer  # noqa: E402
 from prdc_torchrl.pipeline import (  # noqa: E402
     make_networks,
     make_prdc_loss,

@@ -419,7 +419,6 @@ def profile_and_breakdown(data, normalizer, networks, args, prof_steps, bd_steps
     arm.stepper.pop_metrics()
     rows, counts = breakdown(arm, bd_steps)
     cost = to_module_cost(arm.loss)
-    calls = sorted(counts.values(), reverse=True)
     per_step_calls = sum(counts.values()) / bd_steps
     # classify: the actor network is a TensorDictSequential too; use ids
     actor_id = id(arm.loss.actor_network)
@@ -427,7 +426,7 @@ def profile_and_breakdown(data, normalizer, networks, args, prof_steps, bd_steps
     critic_calls = per_step_calls - actor_calls
     swap = actor_calls * cost["actor"] + critic_calls * cost["critic"]
     step_ms = rows[-1]["ms/step"]
-    rows.insert(-1, {"part": f"  of which param swapping (to_module), est.", "ms/step": swap,
+    rows.insert(-1, {"part": "  of which param swapping (to_module), est.", "ms/step": swap,
                      "% of step": 100 * swap / step_ms})
     print(f"2. wall-clock breakdown over {bd_steps} steps (per step; actor parts run every 2nd step)")
     print_table(rows)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import TD3BCLoss
@@ -77,6 +77,7 @@ class PRDCLoss(TD3BCLoss):
 
     Examples:
         >>> from torch import nn
+        >>> from tensordict import TensorDict
         >>> from tensordict.nn import TensorDictModule
         >>> from torchrl.objectives import SoftUpdate
         >>> from prdc_torchrl import NearestNeighborTransform
