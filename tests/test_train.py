@@ -3,8 +3,10 @@
 import csv
 import inspect
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import h5py
@@ -222,6 +224,34 @@ def test_local_hopper_dataset_trains_and_evaluates_end_to_end_from_the_cli(hoppe
                  "eval/normalized_score", "time/steps_per_s"):
         assert name in metrics, sorted(metrics)
     assert "final score (mean of the last 10 evaluations)" in result.stdout
+
+
+def test_ctrl_c_stops_at_a_boundary_and_leaves_a_resumable_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    common = ["task=lineworld-hard", "network.hidden=[16,16]", "trainer.eval_interval=1000000",
+              "trainer.steps_per_batch=10", "trainer.progress_bar=false", "logger=none",
+              f"hydra.run.dir={run_dir}"]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "prdc_torchrl.train", "trainer.total_steps=1000000", *common],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (run_dir / "run.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)  # inside trainer.train(), under stop_on_signal
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 0, stderr[-3000:]
+    steps = json.loads((run_dir / "summary.json").read_text())["steps"]
+    assert 0 < steps < 1_000_000
+    resumed = subprocess.run(
+        [sys.executable, "-m", "prdc_torchrl.train", f"trainer.total_steps={steps + 20}",
+         "resume=true", *common],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert f"Resumed {run_dir} at step {steps}." in resumed.stdout
+    assert json.loads((run_dir / "summary.json").read_text())["steps"] == steps + 20
 
 
 def test_joblib_sweep_runs_every_job(tmp_path):
