@@ -357,21 +357,9 @@ class NearestNeighborTransform(Transform):
             return "torch" if self.index_device.type == "cuda" else "kdtree"
         return self.backend
 
-    @property
-    def is_built(self) -> bool:
-        """Whether an index exists (it may still be refreshed at the next query)."""
-        return self._index is not None
-
     def __len__(self) -> int:
         self._refresh()
         return 0 if self._actions is None else self._actions.shape[0]
-
-    @property
-    def key_dim(self) -> int | None:
-        """Width ``obs_dim + act_dim`` of the keys, ``None`` before building."""
-        if self._index is None:
-            return None
-        return self._observations.shape[-1] + self._actions.shape[-1]
 
     def make_keys(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         r"""Returns the float64 keys :math:`(\beta z(s)) \oplus a` of a batch."""

@@ -136,6 +136,8 @@ class PRDCOptimizationStepper(MetricsStepper):
         if neighbors is None or batch.get(loss.tensor_keys.nn_action, None) is not None:
             return None
         observation = batch.get(loss.tensor_keys.observation)
+        # pi(s) is computed here, not on the worker: the loss swaps parameters into
+        # its shared actor module, and the critic loss does so too (target actor).
         policy_action = loss.policy_action(batch)
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="prdc-search")
