@@ -19,10 +19,8 @@ CPU (use with ``--quick``; it exists to test the script itself).
    the GPU (``make_prdc_loss`` puts it on the storage's device, backend auto = torch),
    the networks on the GPU; ``rb.sample(256)`` + ``PRDCOptimizationStepper.step``
    per step, 20k steps each, interleaved in blocks of 1000, synchronised at block
-   ends. Reports steps/s, ratio, the projected time of 1M steps, and one extra arm:
-   PRDC with the stepper's metrics accumulated on the device (the library's
-   ``MetricsStepper._accumulate`` calls ``.cpu()`` on every metric of every step, a
-   host-device sync each time).
+   ends. Reports steps/s, ratio and the projected time of 1M steps. The stepper's
+   metrics stay on the device until they are logged (``MetricsStepper``).
    A time guard keeps the whole script under ``--budget-s`` (default 420 s): blocks
    stop early, and the table says how many steps were timed.
 
@@ -132,39 +130,15 @@ def exactness(n, obs_dim, act_dim, beta, device, seed=0):
 
 
 # ------------------------------------------------------------------ throughput
-def device_metrics(stepper):
-    """Experiment: accumulate the stepper's metrics on the device (no per-step sync)."""
-    from collections import defaultdict
-
-    sums, counts = {}, defaultdict(int)
-
-    def _accumulate(metrics):
-        for k, v in metrics.items():
-            v = v.detach().float().mean()
-            sums[k] = sums[k] + v if k in sums else v
-            counts[k] += 1
-
-    def pop_metrics():
-        out = {k: (sums[k] / counts[k]).cpu() for k in sums}
-        sums.clear()
-        counts.clear()
-        return out
-
-    stepper._accumulate = _accumulate
-    stepper.pop_metrics = pop_metrics
-
-
-def throughput(n, obs_dim, act_dim, device, steps, block, extra_steps, deadline):
+def throughput(n, obs_dim, act_dim, device, steps, block, deadline):
     data = synthetic_dataset(n, obs_dim, act_dim, seed=1, device=device)
     normalizer = dataset_normalizer(data["observation"])
     torch.manual_seed(0)
     networks = make_networks(obs_dim, act_dim, normalizer)
     networks = {k: v.to(device) for k, v in networks.items()}
     arms = {}
-    for name, algo in (("td3bc", "td3bc"), ("prdc", "prdc"), ("prdc dev-metrics", "prdc")):
-        loss, stepper, rb = build(data, algo, networks=networks, normalizer=normalizer)
-        if name == "prdc dev-metrics":
-            device_metrics(stepper)
+    for name in ("td3bc", "prdc"):
+        loss, stepper, rb = build(data, name, networks=networks, normalizer=normalizer)
         arms[name] = (loss, stepper, rb, fake_trainer(loss))
     prdc_loss = arms["prdc"][0]
     info = (f"index: backend {prdc_loss.neighbors.resolved_backend()!r} on "
@@ -184,7 +158,7 @@ def throughput(n, obs_dim, act_dim, device, steps, block, extra_steps, deadline)
         run(name, 50)
     totals = {k: 0.0 for k in arms}
     done = {k: 0 for k in arms}
-    targets = {"td3bc": steps, "prdc": steps, "prdc dev-metrics": extra_steps}
+    targets = {"td3bc": steps, "prdc": steps}
     truncated = False
     i = 0
     while any(done[k] < targets[k] for k in arms):
@@ -236,9 +210,9 @@ def main() -> int:
         print(f"device: {device} (script test mode), torch {torch.__version__}")
         torch.set_num_threads(1)
     if args.quick:
-        n_exact, n, steps, block, extra = 20_000, 20_000, 200, 50, 100
+        n_exact, n, steps, block = 20_000, 20_000, 200, 50
     else:
-        n_exact, n, steps, block, extra = 1_000_000, 1_000_000, args.steps, 1000, 5000
+        n_exact, n, steps, block = 1_000_000, 1_000_000, args.steps, 1000
 
     print(f"\n1. exactness of the torch backend on {device} vs a float64 oracle "
           f"(N={n_exact}, obs 11 + act 3)")
@@ -251,9 +225,9 @@ def main() -> int:
     print(f"EXACTNESS: {'PASS' if ok else 'FAIL'}  ({time.perf_counter() - start:.0f} s so far)")
 
     print(f"\n2. steps/s at hopper-medium size (N={n}, obs 11, act 3), {steps} steps per arm "
-          f"(dev-metrics arm: {extra}), blocks of {block}")
+          f"blocks of {block}")
     deadline = start + args.budget_s
-    rows, info, truncated = throughput(n, 11, 3, device, steps, block, extra, deadline)
+    rows, info, truncated = throughput(n, 11, 3, device, steps, block, deadline)
     print(info)
     print_table(rows)
     if truncated:

@@ -11,7 +11,7 @@ signature of the factory its ``_target_`` names, which ``train.py`` calls as
 - ``make_*_stepper(loss, **optim)`` -> a :class:`BaselineOptimizationStepper`.
 
 Every network reads the dataset-normalised observation :math:`z(s)` through
-:func:`prdc_torchrl.models.normalized_input`, as the PRDC networks do, so the same
+:class:`prdc_torchrl.models.Standardize`, as the PRDC networks do, so the same
 normaliser (saved with the networks) serves training and evaluation.
 
 The option names are those of the algorithms, except ``loss: iql_offline`` and
@@ -32,7 +32,7 @@ from typing import Any
 import torch
 from hydra.core.config_store import ConfigStore
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn, optim
 from torchrl.data import Bounded, ReplayBuffer
 from torchrl.envs import ObservationNorm
@@ -44,7 +44,7 @@ from torchrl.trainers.algorithms.configs.common import ConfigBase
 from torchrl.trainers.algorithms.configs.objectives import LossConfig
 
 from prdc_torchrl.baselines import BCLoss, BEARLoss, BEARVAE, bear_mmd
-from prdc_torchrl.models import make_actor, make_qvalue, normalized_input
+from prdc_torchrl.models import Standardize, make_actor, make_qvalue
 from prdc_torchrl.pipeline import fused_adam
 from prdc_torchrl.trainer import MetricsStepper, clip_gradients
 
@@ -83,9 +83,6 @@ __all__ = [
     "register_baseline_configs",
 ]
 
-_NORMALIZED_KEY = "observation_norm"
-
-
 # --------------------------------------------------------------------------- networks
 
 
@@ -106,12 +103,12 @@ def _tanh_normal_actor(
 ) -> ProbabilisticActor:
     r"""A tanh-Gaussian policy whose MLP maps :math:`z(s)` to the Gaussian's parameters."""
     return ProbabilisticActor(
-        TensorDictSequential(
-            normalized_input(normalizer),
-            TensorDictModule(
-                nn.Sequential(_relu_mlp(obs_dim, 2 * act_dim, hidden), NormalParamExtractor()),
-                [_NORMALIZED_KEY], ["loc", "scale"],
+        TensorDictModule(
+            nn.Sequential(
+                Standardize(normalizer), _relu_mlp(obs_dim, 2 * act_dim, hidden),
+                NormalParamExtractor(),
             ),
+            ["observation"], ["loc", "scale"],
         ),
         in_keys=["loc", "scale"],
         spec=_action_spec(act_dim),
@@ -146,26 +143,17 @@ class NormalizedBEARVAE(BEARVAE):
         **kwargs,
     ) -> None:
         super().__init__(observation_dim, action_dim, **kwargs)
-        if normalizer is None:
-            loc, scale = torch.zeros(observation_dim), torch.ones(observation_dim)
-        else:
-            loc, scale = normalizer.loc, normalizer.scale
-        self.register_buffer("observation_loc", loc.detach().clone())
-        self.register_buffer("observation_scale", scale.detach().clone())
-
-    def _normalize(self, observation: torch.Tensor) -> torch.Tensor:
-        # ObservationNorm's standard_normal map: (s - loc) / scale.
-        return (observation - self.observation_loc) / self.observation_scale
+        self.standardize = Standardize(normalizer)
 
     def encode(
         self, observation: torch.Tensor, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         r"""Returns the mean and standard deviation of :math:`q(z \mid z(s), a)`."""
-        return super().encode(self._normalize(observation), action)
+        return super().encode(self.standardize(observation), action)
 
     def decode_pre_tanh(self, observation: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         r"""Returns the decoder output at :math:`(z(s), \text{latent})`, before the tanh."""
-        return super().decode_pre_tanh(self._normalize(observation), latent)
+        return super().decode_pre_tanh(self.standardize(observation), latent)
 
 
 class _TanhMeanIndependentScale(nn.Module):
@@ -228,23 +216,20 @@ def make_iql_networks(
     Its deterministic action (the evaluation's) is the mean :math:`\tanh(\cdot)`.
     """
     actor = ProbabilisticActor(
-        TensorDictSequential(
-            normalized_input(normalizer),
-            TensorDictModule(
-                nn.Sequential(
-                    _relu_mlp(obs_dim, act_dim, hidden),
-                    _TanhMeanIndependentScale(act_dim, log_std_bounds),
-                ),
-                [_NORMALIZED_KEY], ["loc", "scale"],
+        TensorDictModule(
+            nn.Sequential(
+                Standardize(normalizer), _relu_mlp(obs_dim, act_dim, hidden),
+                _TanhMeanIndependentScale(act_dim, log_std_bounds),
             ),
+            ["observation"], ["loc", "scale"],
         ),
         in_keys=["loc", "scale"],
         spec=_action_spec(act_dim),
         distribution_class=IndependentNormal,
     )
-    value = TensorDictSequential(
-        normalized_input(normalizer),
-        TensorDictModule(_relu_mlp(obs_dim, 1, hidden), [_NORMALIZED_KEY], ["state_value"]),
+    value = TensorDictModule(
+        nn.Sequential(Standardize(normalizer), _relu_mlp(obs_dim, 1, hidden)),
+        ["observation"], ["state_value"],
     )
     return {
         "actor": actor,

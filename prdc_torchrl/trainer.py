@@ -47,23 +47,27 @@ class MetricsStepper(OptimizationStepper):
     Subclasses call :meth:`_accumulate` in :meth:`step`; :class:`PRDCTrainer` logs
     :meth:`pop_metrics` under ``train/`` after each batch of steps. Metrics of updates
     that do not run every step (delayed actor updates) thus average over the steps
-    they ran.
+    they ran. The values stay where they were computed until :meth:`pop_metrics`, so
+    a CUDA run does not wait for the device at every step.
     """
 
     def __init__(self) -> None:
-        self._sums: dict[str, torch.Tensor] = defaultdict(lambda: torch.zeros(()))
-        self._counts: dict[str, int] = defaultdict(int)
+        self._values: dict[str, list[torch.Tensor]] = defaultdict(list)
 
     def _accumulate(self, metrics: dict[str, torch.Tensor]) -> None:
         for key, value in metrics.items():
-            self._sums[key] = self._sums[key] + value.detach().float().mean().cpu()
-            self._counts[key] += 1
+            self._values[key].append(value.detach())
 
     def pop_metrics(self) -> dict[str, torch.Tensor]:
-        """Mean of each metric since the last call, then resets them."""
-        means = {key: self._sums[key] / self._counts[key] for key in self._sums}
-        self._sums.clear()
-        self._counts.clear()
+        """Mean over the steps since the last call of each metric's batch mean, then resets them."""
+        means = {}
+        for key, values in self._values.items():
+            if all(value.shape == values[0].shape for value in values):
+                # Equal sizes: the mean of the batch means is the mean of everything.
+                means[key] = torch.stack(values).float().mean().cpu()
+            else:
+                means[key] = torch.stack([value.float().mean() for value in values]).mean().cpu()
+        self._values.clear()
         return means
 
 

@@ -6,6 +6,7 @@ import torch
 from prdc_torchrl import dataset_normalizer
 from prdc_torchrl.envs.lineworld import make_lineworld_dataset
 from prdc_torchrl.pipeline import make_networks, make_prdc_loss, make_replay_buffer, make_td3_stepper
+from prdc_torchrl.trainer import MetricsStepper
 
 
 class FakeTrainer:
@@ -88,4 +89,14 @@ def test_metrics_average_actor_terms_over_actor_steps_only():
         stepper.step(trainer, buffer.sample(32))
     metrics = stepper.pop_metrics()
     assert {"loss_qvalue", "loss_actor", "dc_loss", "lmbd", "nn_distance", "q_actor"} <= set(metrics)
-    assert stepper._counts == {} and stepper.pop_metrics() == {}
+    assert stepper.pop_metrics() == {}
+
+
+def test_pop_metrics_averages_batch_means_over_steps_of_any_shape():
+    stepper = MetricsStepper()
+    stepper._accumulate({"same": torch.tensor([1.0, 3.0]), "mixed": torch.tensor([1.0])})
+    stepper._accumulate({"same": torch.tensor([5.0, 7.0]), "mixed": torch.tensor([2.0, 4.0])})
+    metrics = stepper.pop_metrics()
+    assert metrics["same"].item() == 4.0
+    assert metrics["mixed"].item() == 2.0  # (1 + (2 + 4) / 2) / 2, not (1 + 2 + 4) / 3
+    assert stepper.pop_metrics() == {}
