@@ -136,6 +136,7 @@ def build(
     normalizer=None,
     seed: int = 0,
     deactivate_vmap: bool = True,
+    state_candidates: int = 0,
 ):
     """One algorithm through our pipeline: ``(loss, stepper, replay_buffer)``.
 
@@ -159,7 +160,7 @@ def build(
     if algo == "prdc":
         loss = make_prdc_loss(
             networks, replay_buffer, normalizer, alpha=ALPHA, beta=BETA, backend=backend,
-            deactivate_vmap=deactivate_vmap,
+            deactivate_vmap=deactivate_vmap, state_candidates=state_candidates,
         )
         if kdtree_workers is not None:
             # make_prdc_loss does not expose it; the built index reads it at each query.

@@ -38,7 +38,6 @@ import torch
 from _common import (
     BATCH,
     REGIMES,
-    NearestNeighborTransform,
     build,
     dataset_normalizer,
     fake_trainer,
@@ -47,6 +46,8 @@ from _common import (
     regime_actions,
     synthetic_dataset,
 )
+
+from prdc_torchrl import NearestNeighborTransform  # noqa: E402  (after _common: sys.path)
 
 
 def sync(device):

@@ -16,7 +16,8 @@ updates with a Python loop over parameters (``tau = 0.005``). It is a yardstick.
 Ours: the real ``PRDCTrainer`` (``make_trainer``: no logger, no progress bar, no
 checkpoint, no evaluation) over ``make_prdc_loss`` + ``make_td3_stepper`` with the
 library defaults (backend auto = kdtree on the CPU, ``kdtree_workers=1``,
-``overlap_search=False``); a second arm with ``overlap_search=True``.
+``state_candidates=16``, ``overlap_search=False``); a second arm with
+``overlap_search=True``.
 
 Fairness: same data; both start from the same weights (ours are copied into the
 official networks; the state normalisation is the same function, applied in the

@@ -19,11 +19,9 @@ with the search fed near-regime queries (see ``step_ratio.py`` (b): the no-grad
    (``official_loop.OfficialPRDC``) on the same data.
 3. Experiments (variants of our step that the library does not have yet, built here
    on top of it; interleaved blocks, medians):
-   - ``q1-only actor loss``: TD3BCLoss.actor_loss (inherited by PRDCLoss) evaluates
-     both critics at ``pi(s)`` (``expand(num_qvalue_nets)``) but uses only Q1; the
-     variant evaluates Q1 only (numerically the same loss and gradient, checked);
-   - ``+ reuse pi``: additionally searches with ``pi(s).detach()`` from the actor-loss
-     forward instead of a second, no-grad actor forward (``policy_action``);
+   - ``reuse pi``: searches with ``pi(s).detach()`` from the actor-loss forward
+     instead of a second, no-grad actor forward (``policy_action``); otherwise the
+     library's actor loss (Q1 only; numerically the same loss and gradient, checked);
    - ``vmap critics``: ``deactivate_vmap=False`` (torch.vmap over the twin critics
      instead of TorchRL's Python-loop pseudo-vmap);
    - ``td3bc``: TorchRL's TD3BCLoss through the same stepper (the no-search floor of
@@ -184,8 +182,8 @@ def to_module_cost(loss, reps=2000):
 
 
 # ------------------------------------------------------------------ experiments
-def install_lean_actor_loss(loss, reuse_pi: bool, regime: str | None):
-    """Q1-only actor loss (optionally searching with the actor-loss pi(s))."""
+def install_reuse_pi_actor_loss(loss, regime: str | None):
+    """The library's Q1-only actor loss, searching with the actor-loss pi(s)."""
     keys = loss.tensor_keys
     q1 = loss._cached_detach_qvalue_network_params[0]  # views: see in-place updates
 
@@ -197,12 +195,12 @@ def install_lean_actor_loss(loss, reuse_pi: bool, regime: str | None):
         nn_action = tensordict.get(keys.nn_action, None)
         if nn_action is not None:
             distance = tensordict.get(keys.nn_distance)
-        elif reuse_pi:
-            query = pi.detach() if regime is None else regime_actions(tensordict.get("action"), regime)
-            found = loss.neighbors.query(tensordict.get(keys.observation), query)
-            nn_action, distance = found.get("action"), found.get("distance")
         else:
-            nn_action, distance = loss.neighbor_targets(tensordict)
+            query = pi.detach() if regime is None else regime_actions(tensordict.get("action"), regime)
+            found = loss.neighbors.query(
+                tensordict.get(keys.observation), query, tensordict.get(keys.index, None)
+            )
+            nn_action, distance = found.get("action"), found.get("distance")
         with q1.to_module(loss.qvalue_network, preserve_module_state=False):
             q = loss.qvalue_network(
                 actor_td.select(*loss.qvalue_network.in_keys, strict=False)
@@ -219,7 +217,7 @@ def install_lean_actor_loss(loss, reuse_pi: bool, regime: str | None):
 def check_lean_equivalence(data, normalizer, networks) -> str:
     ref = Arm("ref", data, normalizer, networks, "prdc")
     lean = Arm("lean", data, normalizer, networks, "prdc")
-    install_lean_actor_loss(lean.loss, reuse_pi=True, regime=None)
+    install_reuse_pi_actor_loss(lean.loss, regime=None)
     batch = ref.rb.sample(BATCH)
     out = []
     for arm in (ref, lean):
@@ -233,7 +231,7 @@ def check_lean_equivalence(data, normalizer, networks) -> str:
         torch.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(out[0][1], out[1][1]))
     ref.close()
     lean.close()
-    return (f"q1-only + reuse-pi actor loss vs PRDCLoss.actor_loss on one batch: "
+    return (f"reuse-pi actor loss vs PRDCLoss.actor_loss on one batch: "
             f"loss {float(out[0][0]):.6f} vs {float(out[1][0]):.6f} "
             f"({'equal' if same_loss else 'DIFFERENT'}), actor grads "
             f"{'equal' if same_grad else 'DIFFERENT'}")
@@ -243,13 +241,9 @@ def experiments(data, normalizer, networks, reps, block):
     arms = {}
     arms["baseline (library)"] = Arm("base", data, normalizer, networks, "prdc")
     arms["baseline (library)"].set_regime("near")
-    a = Arm("q1", data, normalizer, networks, "prdc")
-    a.set_regime("near")
-    install_lean_actor_loss(a.loss, reuse_pi=False, regime="near")
-    arms["q1-only actor loss"] = a
-    a = Arm("q1r", data, normalizer, networks, "prdc")
-    install_lean_actor_loss(a.loss, reuse_pi=True, regime="near")
-    arms["q1-only + reuse pi"] = a
+    a = Arm("reuse", data, normalizer, networks, "prdc")
+    install_reuse_pi_actor_loss(a.loss, regime="near")
+    arms["reuse pi"] = a
     a = Arm("vmap", data, normalizer, networks, "prdc", deactivate_vmap=False)
     a.set_regime("near")
     arms["vmap critics"] = a

@@ -13,8 +13,11 @@ Every configuration sees the same 256 queries in each repetition; the order of t
 configurations rotates between repetitions; the table reports medians.
 
 Configurations: ``kdtree`` with ``kdtree_workers=1`` (the library default) and ``-1``
-(the official code's), ``torch`` (chunked float32 GEMM, default ``chunk_size``) and,
-as experiments that the library does not offer as options:
+(the official code's), ``torch`` (chunked float32 GEMM, default ``chunk_size``),
+``kdtree sc=K``: ``kdtree`` with ``state_candidates=K`` (K = 8, 16, 32), queried with
+each query's dataset row (``query(obs, act, index)``, as the PRDC loss does with a
+``TensorDictReplayBuffer``; the build of the lists is timed), and, as experiments that
+the library does not offer as options:
 
 - ``torch chunk=16384``: the same backend with a cache-sized chunk;
 - ``kdtree+ub``: cKDTree queried with ``distance_upper_bound`` set from each query's
@@ -28,7 +31,8 @@ compared with a float64 brute-force oracle written here (explicit differences, n
 GEMM). An index that differs is accepted only as an exact tie (same float64
 distance).
 
-Memory: at N=2M, M=37 (AntMaze-sized keys: obs 29 + act 8), for each backend the
+Memory: at N=2M, M=37 (AntMaze-sized keys: obs 29 + act 8), for each backend (and
+``kdtree`` with ``state_candidates=16``) the
 build time, the resident-set growth (retained after build, and the peak during it,
 from /proc/self/status) and the bytes of the arrays the index holds.
 
@@ -47,7 +51,6 @@ import torch
 from _common import (
     BETA,
     REGIMES,
-    NearestNeighborTransform,
     dataset_normalizer,
     machine_line,
     median,
@@ -56,6 +59,8 @@ from _common import (
     rss_bytes,
     synthetic_dataset,
 )
+
+from prdc_torchrl import NearestNeighborTransform  # noqa: E402  (after _common: sys.path)
 
 BATCH = 256
 
@@ -137,20 +142,31 @@ def make_configs(data, normalizer, quick: bool):
     th_small._observations, th_small._actions = th._observations, th._actions
     th_small._source, th_small._stale = th._source, False
     ub = UpperBoundKDTree(kd)
+    shortcuts = {}
+    for size in (8, 16, 32):
+        t0 = time.perf_counter()
+        shortcuts[size] = NearestNeighborTransform(
+            beta=BETA, normalizer=normalizer, backend="kdtree", state_candidates=size
+        ).build(data)
+        builds[f"kdtree sc={size}"] = time.perf_counter() - t0
 
     def kd_query(workers):
-        def q(obs, act, own):
+        def q(obs, act, own, rows):
             kd._index.workers = workers
             return kd.query(obs, act)
 
         return q
 
+    def sc_query(size):
+        return lambda obs, act, own, rows: shortcuts[size].query(obs, act, rows)
+
     configs = {
         "kdtree w=1": kd_query(1),
         "kdtree w=-1": kd_query(-1),
-        "torch": lambda obs, act, own: th.query(obs, act),
-        "torch chunk=16384": lambda obs, act, own: th_small.query(obs, act),
-        "kdtree+ub (exp.)": ub.query,
+        "torch": lambda obs, act, own, rows: th.query(obs, act),
+        "torch chunk=16384": lambda obs, act, own, rows: th_small.query(obs, act),
+        "kdtree+ub (exp.)": lambda obs, act, own, rows: ub.query(obs, act, own),
+        **{f"kdtree sc={size}": sc_query(size) for size in shortcuts},
     }
     auto = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend="auto")
     return configs, builds, auto.resolved_backend(), kd
@@ -173,7 +189,7 @@ def time_queries(data, configs, reps: dict, seed: int = 1):
                 if rep >= reps[name]:
                     continue
                 t0 = time.perf_counter()
-                configs[name](obs, act, own)
+                configs[name](obs, act, own, idx)
                 times[(regime, name)].append(time.perf_counter() - t0)
     return times
 
@@ -193,7 +209,7 @@ def exactness(data, normalizer, configs, kd, n_queries: int, seed: int = 2):
         q64 = torch.cat([BETA * (obs.double() - loc) / scale, act.double()], -1)
         ref_i, ref_d = oracle(keys64, q64)
         for name, fn in configs.items():
-            out = fn(obs, act, own)
+            out = fn(obs, act, own, idx)
             got = out["index"].reshape(-1)
             same = got == ref_i
             got_d = (q64 - keys64[got]).pow(2).sum(-1).sqrt()
@@ -214,7 +230,7 @@ def exactness(data, normalizer, configs, kd, n_queries: int, seed: int = 2):
     return rows
 
 
-def memory_child(backend: str, n: int, obs_dim: int, act_dim: int) -> dict:
+def memory_child(backend: str, n: int, obs_dim: int, act_dim: int, state_candidates: int) -> dict:
     """Builds one index in this (fresh) process and measures it."""
     data = synthetic_dataset(n, obs_dim, act_dim, seed=3)
     normalizer = dataset_normalizer(data["observation"])
@@ -226,7 +242,9 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int) -> dict:
     before = rss_bytes()
     peak_rss_reset()
     t0 = time.perf_counter()
-    t = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend=backend).build(data)
+    t = NearestNeighborTransform(
+        beta=BETA, normalizer=normalizer, backend=backend, state_candidates=state_candidates
+    ).build(data)
     build_s = time.perf_counter() - t0
     peak = peak_rss()
     after = rss_bytes()
@@ -234,6 +252,9 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int) -> dict:
         tree = t._index.tree
         held = tree.data.nbytes + tree.indices.nbytes
         what = f"tree.data + tree.indices (+{tree.size} nodes)"
+        if t._shortcut is not None:
+            held += t._shortcut.lists.nbytes + t._shortcut.radius.nbytes
+            what += " + lists + radius"
     else:
         ix = t._index
         held = ix.keys64.nbytes + ix.keys32.nbytes + ix.sq_norms32.nbytes
@@ -241,10 +262,10 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int) -> dict:
     q_t = []
     for _ in range(5 if backend == "kdtree" else 1):
         t0 = time.perf_counter()
-        t.query(obs, act)
+        t.query(obs, act, idx)
         q_t.append(time.perf_counter() - t0)
     return {
-        "backend": backend,
+        "backend": backend + (f" sc={state_candidates}" if state_candidates else ""),
         "N": n,
         "M": obs_dim + act_dim,
         "build s": build_s,
@@ -263,10 +284,10 @@ def memory_section(n: int, obs_dim: int, act_dim: int, threads: int):
     import sys
 
     rows = []
-    for backend in ("kdtree", "torch"):
+    for backend, state_candidates in (("kdtree", 0), ("kdtree", 16), ("torch", 0)):
         out = subprocess.run(
             [sys.executable, __file__, "--memory-child", backend, str(n), str(obs_dim),
-             str(act_dim), "--threads", str(threads)],
+             str(act_dim), str(state_candidates), "--threads", str(threads)],
             check=True, capture_output=True, text=True,
         ).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
@@ -277,14 +298,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, < 1 min")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
-    parser.add_argument("--memory-child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--memory-child", nargs=5, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.memory_child:
         import json
 
-        backend, n, o, a = args.memory_child
-        print(json.dumps(memory_child(backend, int(n), int(o), int(a))))
+        backend, n, o, a, sc = args.memory_child
+        print(json.dumps(memory_child(backend, int(n), int(o), int(a), int(sc))))
         return
     if args.quick:
         n, n_mem, reps_kd, reps_torch, n_exact = 50_000, 100_000, 5, 3, 32
@@ -295,8 +316,8 @@ def main() -> None:
     data = synthetic_dataset(n, 17, 6)
     normalizer = dataset_normalizer(data["observation"])
     configs, builds, auto, kd = make_configs(data, normalizer, args.quick)
-    print(f"build time: kdtree {builds['kdtree']:.2f} s, torch {builds['torch']:.2f} s; "
-          f"'auto' resolves to {auto!r} on the CPU\n")
+    print("build time: " + ", ".join(f"{k} {v:.2f} s" for k, v in builds.items())
+          + f"; 'auto' resolves to {auto!r} on the CPU\n")
 
     reps = {c: (reps_torch if c.startswith("torch") else reps_kd) for c in configs}
     times = time_queries(data, configs, reps)

@@ -12,8 +12,9 @@ What is timed, per step: ``batch = rb.sample(256)`` (through the buffer's transf
 and soft update every 2nd call): exactly what ``PRDCTrainer`` runs per step, minus its
 hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_num_threads(1)``.
 
-(a) a real training run: TD3+BC, PRDC (overlap off) and PRDC (overlap on) train from
-    the same initial weights, interleaved in segments; each segment reports ms/step of
+(a) a real training run: TD3+BC, PRDC (kdtree) and PRDC (kdtree with
+    ``state_candidates=16``, the ``prdc-train`` default) train from the same initial
+    weights, interleaved in segments; each segment reports ms/step of
     each arm, the ratios and PRDC's mean ``nn_distance`` (the distance from
     ``(beta z(s), pi(s))`` to its neighbour, logged by the stepper). The random initial
     policy is far from the data and comes nearer as it trains.
@@ -30,6 +31,9 @@ hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_nu
     ``nn_distance`` of each regime is printed, to place (a)'s segments among them.
     Blocks of steps of each arm are interleaved (order rotating), repeated, and the
     medians of ms/step and of the per-repetition ratio PRDC/TD3+BC are reported.
+    Configurations: kdtree (``kdtree_workers=1``), kdtree with ``state_candidates=16``
+    with the search overlapping the critic step or not, and the torch backend (near and
+    far only: it costs the same everywhere).
 
 Run: ``python benchmarks/step_ratio.py [--quick]``.
 """
@@ -60,11 +64,12 @@ class Arm:
     """One algorithm/configuration: a loss, its stepper, its buffer."""
 
     def __init__(self, name, data, normalizer, networks, algo, backend="kdtree",
-                 overlap=False, workers=None, deactivate_vmap=True):
+                 overlap=False, workers=None, deactivate_vmap=True, state_candidates=0):
         self.name = name
         self.loss, self.stepper, self.rb = build(
             data, algo, backend=backend, overlap_search=overlap, kdtree_workers=workers,
             networks=networks, normalizer=normalizer, deactivate_vmap=deactivate_vmap,
+            state_candidates=state_candidates,
         )
         self.trainer = fake_trainer(self.loss)
 
@@ -103,8 +108,8 @@ class Arm:
 def training_run(data, normalizer, networks, segments: int, seg_steps: int):
     arms = [
         Arm("td3bc", data, normalizer, networks, "td3bc"),
-        Arm("prdc kd ovl=F", data, normalizer, networks, "prdc", overlap=False),
-        Arm("prdc kd ovl=T", data, normalizer, networks, "prdc", overlap=True),
+        Arm("prdc kd", data, normalizer, networks, "prdc"),
+        Arm("prdc kd sc=16", data, normalizer, networks, "prdc", state_candidates=16),
     ]
     rows = []
     totals = {a.name: 0.0 for a in arms}
@@ -119,13 +124,13 @@ def training_run(data, normalizer, networks, segments: int, seg_steps: int):
                 dist[arm.name] = float(metrics["nn_distance"])
         rows.append({
             "steps": f"{seg * seg_steps}-{(seg + 1) * seg_steps}",
-            "nn_dist F": dist["prdc kd ovl=F"],
-            "nn_dist T": dist["prdc kd ovl=T"],
+            "nn_dist kd": dist["prdc kd"],
+            "nn_dist sc": dist["prdc kd sc=16"],
             "td3bc ms": ms["td3bc"],
-            "prdc F ms": ms["prdc kd ovl=F"],
-            "prdc T ms": ms["prdc kd ovl=T"],
-            "ratio F": ms["prdc kd ovl=F"] / ms["td3bc"],
-            "ratio T": ms["prdc kd ovl=T"] / ms["td3bc"],
+            "prdc kd ms": ms["prdc kd"],
+            "prdc sc ms": ms["prdc kd sc=16"],
+            "ratio kd": ms["prdc kd"] / ms["td3bc"],
+            "ratio sc": ms["prdc kd sc=16"] / ms["td3bc"],
         })
         print(f"  segment {seg + 1}/{segments} done", flush=True)
     for arm in arms:
@@ -136,19 +141,18 @@ def training_run(data, normalizer, networks, segments: int, seg_steps: int):
 def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regimes):
     td3 = Arm("td3bc", data, normalizer, networks, "td3bc")
     kd = Arm("prdc kdtree", data, normalizer, networks, "prdc", backend="kdtree")
+    sc = Arm("prdc kdtree sc=16", data, normalizer, networks, "prdc", state_candidates=16)
     th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch")
     # (label, arm, overlap, kdtree workers, regimes)
     configs = [
-        ("kdtree w=1 ovl=F", kd, False, 1, REGIMES),
-        ("kdtree w=1 ovl=T", kd, True, 1, REGIMES),
-        ("kdtree w=-1 ovl=F", kd, False, -1, REGIMES),
-        ("kdtree w=-1 ovl=T", kd, True, -1, REGIMES),
+        ("kdtree ovl=F", kd, False, 1, REGIMES),
+        ("kdtree sc=16 ovl=F", sc, False, 1, REGIMES),
+        ("kdtree sc=16 ovl=T", sc, True, 1, REGIMES),
         ("torch ovl=F", th, False, None, torch_regimes),
-        ("torch ovl=T", th, True, None, torch_regimes),
     ]
     # warm-up
     td3.run(20)
-    for arm in (kd, th):
+    for arm in (kd, sc, th):
         arm.set_regime("near")
         arm.run(2 if arm is th else 20)
         arm.stepper.pop_metrics()
@@ -173,7 +177,7 @@ def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regime
                 ratio.setdefault((label, regime), []).append(t / base)
                 dist.setdefault(regime, []).append(float(m["nn_distance"]))
         print(f"  repetition {rep + 1}/{reps} done", flush=True)
-    for arm in (td3, kd, th):
+    for arm in (td3, kd, sc, th):
         arm.close()
     rows = [{"config": "td3bc", **{f"{r} ms": median(ms[("td3bc", r)]) for r in REGIMES}}]
     for label, _, _, _, regs in configs:
@@ -214,8 +218,8 @@ def main() -> None:
         total_steps = segments * seg_steps
         print("whole run: " + ", ".join(
             f"{k} {v / total_steps * 1e3:.2f} ms/step" for k, v in totals.items()))
-        print(f"whole-run ratio PRDC/TD3+BC: ovl=F {totals['prdc kd ovl=F'] / totals['td3bc']:.2f}, "
-              f"ovl=T {totals['prdc kd ovl=T'] / totals['td3bc']:.2f}\n")
+        print(f"whole-run ratio PRDC/TD3+BC: kdtree {totals['prdc kd'] / totals['td3bc']:.2f}, "
+              f"kdtree sc=16 {totals['prdc kd sc=16'] / totals['td3bc']:.2f}\n")
 
     if not args.skip_regimes:
         print(f"(b) synthetic regimes: {reps} repetitions, steps per block {steps}")

@@ -94,6 +94,7 @@ class PRDCLossConfig(LossConfig):
     backend: str = "auto"
     kdtree_workers: int = 1
     chunk_size: int = 131072
+    state_candidates: int = 16
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     loss_function: str = "l2"

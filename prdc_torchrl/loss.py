@@ -18,12 +18,15 @@ class NeighborSearch(Protocol):
     """Anything with :meth:`NearestNeighborTransform.query`'s signature and output.
 
     ``query`` returns a TensorDict whose ``tensor_keys.action`` and
-    ``tensor_keys.distance`` entries hold the neighbour action and the distance.
+    ``tensor_keys.distance`` entries hold the neighbour action and the distance;
+    ``index`` holds the batch rows' dataset positions when the batch has them.
     """
 
     tensor_keys: object
 
-    def query(self, observation: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
+    def query(
+        self, observation: torch.Tensor, action: torch.Tensor, index: torch.Tensor | None = None
+    ) -> TensorDictBase:
         ...
 
 
@@ -126,11 +129,17 @@ class PRDCLoss(TD3BCLoss):
             nn_distance (NestedKey): the precomputed
                 :math:`d^\\beta_\\mathcal{D}(s, \\pi(s))` next to ``nn_action``.
                 Defaults to ``("nn", "distance")``.
+            index (NestedKey): the batch rows' positions in the dataset, written by
+                :class:`~torchrl.data.TensorDictReplayBuffer`; handed to the search,
+                which may use them to skip work (``state_candidates`` of
+                :class:`~prdc_torchrl.NearestNeighborTransform`). Defaults to
+                ``"index"``.
         """
 
         observation: NestedKey = "observation"
         nn_action: NestedKey = ("nn", "action")
         nn_distance: NestedKey = ("nn", "distance")
+        index: NestedKey = "index"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -176,7 +185,9 @@ class PRDCLoss(TD3BCLoss):
                 "entry and no `neighbors` search was given to the loss."
             )
         found = self.neighbors.query(
-            tensordict.get(self.tensor_keys.observation), self.policy_action(tensordict)
+            tensordict.get(self.tensor_keys.observation),
+            self.policy_action(tensordict),
+            tensordict.get(self.tensor_keys.index, None),
         )
         keys = self.neighbors.tensor_keys
         return found.get(keys.action), found.get(keys.distance)
@@ -198,8 +209,11 @@ class PRDCLoss(TD3BCLoss):
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         r"""The PRDC actor loss.
 
-        Runs :meth:`TD3BCLoss.actor_loss` on a shallow copy of the batch whose
-        action is the neighbour's, so that TD3+BC's ``bc_loss`` is PRDC's ``dc_loss``.
+        :class:`~torchrl.objectives.TD3BCLoss`'s actor loss with the batch action
+        replaced by the neighbour's, so that its ``bc_loss`` is PRDC's ``dc_loss``,
+        with one saving: only :math:`Q_1`, the one the loss uses, is evaluated.
+        ``TD3BCLoss`` evaluates every critic of the ensemble and keeps the first; the
+        numbers are the same (bit for bit with ``deactivate_vmap=True``).
 
         Returns:
             the differentiable loss and a dict of detached diagnostics: ``dc_loss``,
@@ -207,12 +221,25 @@ class PRDCLoss(TD3BCLoss):
             ``q_actor`` (mean :math:`Q_1(s, \pi(s))`).
         """
         nn_action, nn_distance = self.neighbor_targets(tensordict)
-        target = tensordict.clone(False)
-        target.set(self.tensor_keys.action, nn_action)
-        loss, metadata = super().actor_loss(target)
+        weights = self._maybe_get_priority_weight(tensordict)
+        actor_td = tensordict.select(*self.actor_network.in_keys, strict=False)
+        with self.actor_network_params.to_module(
+            self.actor_network, preserve_module_state=False
+        ):
+            actor_td = self.actor_network(actor_td)
+        critic_td = actor_td.select(*self.qvalue_network.in_keys, strict=False)
+        with self._cached_detach_qvalue_network_params[0].to_module(
+            self.qvalue_network, preserve_module_state=False
+        ):
+            q_actor = (
+                self.qvalue_network(critic_td).get(self.tensor_keys.state_action_value).squeeze(-1)
+            )
+        dc_loss = torch.nn.functional.mse_loss(actor_td.get(self.tensor_keys.action), nn_action)
+        lmbd = self.alpha / q_actor.abs().mean().detach()
+        loss = self._reduce_loss(-lmbd * q_actor + dc_loss, tensordict=tensordict, weights=weights)
         return loss, {
-            "dc_loss": metadata["bc_loss"],
-            "lmbd": metadata["lmbd"],
+            "dc_loss": dc_loss.detach(),
+            "lmbd": lmbd,
             "nn_distance": nn_distance.mean(),
-            "q_actor": metadata["state_action_value_actor"].mean(),
+            "q_actor": q_actor.detach().mean(),
         }

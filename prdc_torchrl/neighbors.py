@@ -118,6 +118,27 @@ class NearestNeighborTransform(Transform):
       keys plus ``4 B * chunk_size`` bytes of scratch.
     - ``"auto"``: ``"torch"`` when the index lives on a CUDA device, else ``"kdtree"``.
 
+    **State candidates** (``state_candidates=K > 0``) skip the search for queries whose
+    state is a dataset state, the case of every PRDC actor update. Building the index
+    also lists, for each dataset row :math:`i`, the :math:`K` rows whose states are
+    nearest to its own, and :math:`r_i = \beta \|z(s_i) - z(s_j)\|` of the nearest
+    row :math:`j` left out. A key off the list is at least :math:`r_i` from any query
+    :math:`(\beta z(s_i)) \oplus a`, since its state part alone is that far. So when
+    the ``k``-th nearest listed key is closer than :math:`r_i` (with a float64
+    rounding margin), it is the exact answer:
+
+    .. math::
+
+        \|q - x_j\| \ge \beta \|z(s_i) - z(s_j)\| \ge r_i
+        \quad \text{for every } j \text{ off the list of } i.
+
+    :meth:`query` uses the lists only when given each query's dataset row (``index``,
+    which :class:`~torchrl.data.TensorDictReplayBuffer` writes into its samples) and
+    only for rows whose state equals that row's state bit for bit; every other query,
+    and every query the bound does not settle, goes to the backend. The answer is
+    therefore the backend's, up to exact ties. Rows whose state repeats more than
+    :math:`K` times (lineworld) have :math:`r_i = 0` and always go to the backend.
+
     Args:
         beta (float): weight of the state in the key. Large values make the search
             return the transition of the query's own state (TD3+BC); small ones let it
@@ -138,6 +159,8 @@ class NearestNeighborTransform(Transform):
             Defaults to ``131072``.
         candidates (int): candidates per query re-scored in float64 by the ``"torch"``
             backend, at least ``k``. Defaults to ``32``.
+        state_candidates (int): rows listed per dataset row for the shortcut above,
+            at least ``k``; ``0`` turns it off. Defaults to ``0``.
         kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores.
             Defaults to ``1``: the official code passes ``-1``, but scipy then starts
             threads at every call, which costs more than a 256-query search near the
@@ -145,6 +168,9 @@ class NearestNeighborTransform(Transform):
             0.74 ms at N=1M, M=23).
         observation_key (NestedKey): the state entry. Defaults to ``"observation"``.
         action_key (NestedKey): the action entry. Defaults to ``"action"``.
+        index_key (NestedKey): the entry of a sampled batch holding each row's dataset
+            position, handed to :meth:`query` by :meth:`forward`. Defaults to
+            ``"index"``, the key :class:`~torchrl.data.TensorDictReplayBuffer` writes.
         out_key (NestedKey): where the neighbour is written into sampled batches when a
             ``policy`` is given. Defaults to ``"nn"``.
         policy (TensorDictModuleBase, optional): a deterministic policy; when given,
@@ -198,9 +224,11 @@ class NearestNeighborTransform(Transform):
         device: torch.device | str | None = None,
         chunk_size: int = 131072,
         candidates: int = 32,
+        state_candidates: int = 0,
         kdtree_workers: int = 1,
         observation_key: NestedKey = "observation",
         action_key: NestedKey = "action",
+        index_key: NestedKey = "index",
         out_key: NestedKey = "nn",
         policy: TensorDictModuleBase | None = None,
     ) -> None:
@@ -222,6 +250,11 @@ class NearestNeighborTransform(Transform):
             raise ValueError(
                 f"{type(self).__name__}: candidates ({candidates}) must be >= k ({k})."
             )
+        if state_candidates < 0 or 0 < state_candidates < k:
+            raise ValueError(
+                f"{type(self).__name__}: state_candidates must be 0 (off) or >= k ({k}), "
+                f"got {state_candidates}."
+            )
         if normalizer is not None and not normalizer.standard_normal:
             raise ValueError(
                 f"{type(self).__name__}: the normalizer must have standard_normal=True, "
@@ -235,9 +268,11 @@ class NearestNeighborTransform(Transform):
         self.index_device = torch.device(device) if device is not None else torch.device("cpu")
         self.chunk_size = int(chunk_size)
         self.candidates = int(candidates)
+        self.state_candidates = int(state_candidates)
         self.kdtree_workers = int(kdtree_workers)
         self.observation_key = observation_key
         self.action_key = action_key
+        self.index_key = index_key
         self.out_key = out_key
         # Not registered as a submodule: the policy belongs to the caller, and owning it
         # here would copy its parameters into every state_dict that holds this transform.
@@ -246,6 +281,7 @@ class NearestNeighborTransform(Transform):
         self._source: Callable[[], Storage | TensorDictBase | None] | None = None
         self._stale = True
         self._index: _KDTreeIndex | _TorchIndex | None = None
+        self._shortcut: _StateCandidates | None = None
         self._observations: torch.Tensor | None = None
         self._actions: torch.Tensor | None = None
 
@@ -349,6 +385,11 @@ class NearestNeighborTransform(Transform):
             self._index = _TorchIndex(
                 keys.to(self.index_device), self.chunk_size, self.candidates
             )
+        self._shortcut = (
+            _StateCandidates(keys.to(self.index_device), observation.shape[-1], self.state_candidates)
+            if self.state_candidates > 0
+            else None
+        )
         self._stale = False
 
     def resolved_backend(self) -> str:
@@ -374,13 +415,23 @@ class NearestNeighborTransform(Transform):
         )
 
     # ------------------------------------------------------------------ querying
-    def query(self, observation: torch.Tensor, action: torch.Tensor) -> TensorDict:
+    def query(
+        self,
+        observation: torch.Tensor,
+        action: torch.Tensor,
+        index: torch.Tensor | None = None,
+    ) -> TensorDict:
         r"""Finds the neighbour of each row of :math:`(\beta z(s)) \oplus a`.
 
         Args:
             observation (torch.Tensor): states, shape ``[*B, obs_dim]``, un-normalised
                 (the transform applies :math:`z`).
             action (torch.Tensor): actions, shape ``[*B, act_dim]``.
+            index (torch.Tensor, optional): integer dataset rows, shape ``B``, whose
+                states the queries' states are; with ``state_candidates``, it lets the
+                search skip the backend (see the class docstring). A row whose state
+                is not that dataset row's is searched in full, so a wrong index costs
+                time, not exactness.
 
         Returns:
             a TensorDict of batch size ``B`` on the device of ``action`` with the
@@ -417,7 +468,11 @@ class NearestNeighborTransform(Transform):
             )
             if not torch.isfinite(keys).all():
                 raise ValueError(f"{name}: the query holds NaN or inf.")
-            distance, index = self._index.search(keys, self.k)
+            rows = self._dataset_rows(index, batch_shape)
+            if self._shortcut is not None and rows is not None:
+                distance, index = self._shortcut.search(keys, rows, self.k, self._index)
+            else:
+                distance, index = self._index.search(keys, self.k)
             distance, index = distance.to(self.index_device), index.to(self.index_device)
             chosen = index[:, -1]
             if self.k_mode == "mean":
@@ -440,6 +495,23 @@ class NearestNeighborTransform(Transform):
             )
         return result.to(out_device) if out_device != self.index_device else result
 
+    def _dataset_rows(
+        self, index: torch.Tensor | None, batch_shape: torch.Size
+    ) -> torch.Tensor | None:
+        if index is None:
+            return None
+        name = type(self).__name__
+        if index.shape != batch_shape or index.dtype.is_floating_point or index.dtype == torch.bool:
+            raise ValueError(
+                f"{name}: index must hold one integer dataset row per query, shape "
+                f"{tuple(batch_shape)}; got {index.dtype} of shape {tuple(index.shape)}."
+            )
+        rows = index.reshape(-1).to(device=self.index_device, dtype=torch.int64)
+        size = self._actions.shape[0]
+        if rows.numel() and (rows.min() < 0 or rows.max() >= size):
+            raise ValueError(f"{name}: index holds rows outside the dataset's [0, {size}).")
+        return rows
+
     # ------------------------------------------------------------------ transform API
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Passes a sampled batch through; with a ``policy``, adds its neighbours."""
@@ -452,7 +524,9 @@ class NearestNeighborTransform(Transform):
         tensordict.set(
             self.out_key,
             self.query(
-                tensordict.get(self.observation_key), policy_td.get(self.action_key)
+                tensordict.get(self.observation_key),
+                policy_td.get(self.action_key),
+                tensordict.get(self.index_key, None),
             ),
         )
         return tensordict
@@ -472,6 +546,7 @@ class NearestNeighborTransform(Transform):
             "k": self.k,
             "k_mode": self.k_mode,
             "backend": self.backend,
+            "state_candidates": self.state_candidates,
         }
 
     def set_extra_state(self, state: dict) -> None:
@@ -480,11 +555,13 @@ class NearestNeighborTransform(Transform):
             or state["k"] != self.k
             or state["k_mode"] != self.k_mode
             or state["backend"] != self.backend
+            or state["state_candidates"] != self.state_candidates
         )
         self.beta = float(state["beta"])
         self.k = int(state["k"])
         self.k_mode = state["k_mode"]
         self.backend = state["backend"]
+        self.state_candidates = int(state["state_candidates"])
         if changed:
             self._stale = True
 
@@ -502,6 +579,75 @@ class NearestNeighborTransform(Transform):
         )
 
 
+class _StateCandidates:
+    r"""Per-row lists of the nearest dataset states, and the bound that certifies them.
+
+    ``lists[i]``: the ``K`` rows whose state keys :math:`\beta z(s_j)` are nearest to
+    row ``i``'s (``i`` among them); ``radius[i]``: the state distance of the nearest
+    row left out (``inf`` when none is). See :class:`NearestNeighborTransform`.
+    """
+
+    # Relative float64 rounding margin of the certificate: the distances compared are
+    # sums of at most a few hundred squares, each correct to about 1e-16.
+    _MARGIN = 1e-12
+    _BUILD_BLOCK = 65536
+
+    def __init__(self, keys: torch.Tensor, obs_dim: int, size: int) -> None:
+        from scipy.spatial import cKDTree
+
+        n = keys.shape[0]
+        self.keys = keys
+        self.obs_dim = obs_dim
+        states = keys[:, :obs_dim].cpu().numpy()
+        if size >= n:
+            lists = np.broadcast_to(np.arange(n), (n, n))
+            radius = np.full(n, np.inf)
+        else:
+            tree = cKDTree(states)
+            lists = np.empty((n, size), dtype=np.int32)
+            radius = np.empty(n)
+            # In blocks, so that the float64 distances of all k + 1 neighbours of all N
+            # rows never exist at once; workers=-1: one pass at build time, unlike queries.
+            for start in range(0, n, self._BUILD_BLOCK):
+                block = states[start : start + self._BUILD_BLOCK]
+                distance, index = tree.query(block, k=size + 1, workers=-1)
+                lists[start : start + block.shape[0]] = index[:, :size]
+                radius[start : start + block.shape[0]] = distance[:, size]
+        self.lists = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32)).to(keys.device)
+        self.radius = torch.from_numpy(radius).to(keys.device)
+        # Rows whose own state is repeated more than K times can never be certified.
+        self.usable = self.radius > 0
+
+    def search(self, queries: torch.Tensor, rows: torch.Tensor, k: int, backend):
+        """The ``k`` nearest keys of each query, through the lists where certified.
+
+        The others go to ``backend`` (the transform's index); a kd-tree is told that their ``k``-th neighbour is
+        no farther than their ``k``-th listed key, which prunes its search.
+        """
+        own_state = self.keys[rows, : self.obs_dim]
+        eligible = self.usable[rows] & (queries[:, : self.obs_dim] == own_state).all(-1)
+        if not bool(eligible.any()):
+            return backend.search(queries, k)
+        lists = self.lists[rows].long()
+        sq = (queries.unsqueeze(1) - self.keys[lists]).pow(2).sum(-1)
+        sq, order = sq.sort(dim=-1, stable=True)
+        index = lists.gather(-1, order)[:, :k]
+        distance = sq[:, :k].sqrt()
+        certified = eligible & (
+            distance[:, -1] * (1 + self._MARGIN) < self.radius[rows] * (1 - self._MARGIN)
+        )
+        if bool(certified.all()):
+            return distance, index
+        missing = (~certified).nonzero().squeeze(-1)
+        if isinstance(backend, _KDTreeIndex):
+            full_d, full_i = backend.search_within(queries[missing], k, distance[missing, -1])
+        else:
+            full_d, full_i = backend.search(queries[missing], k)
+        distance[missing] = full_d.to(distance)
+        index[missing] = full_i.to(index)
+        return distance, index
+
+
 class _KDTreeIndex:
     """scipy cKDTree over float64 keys."""
 
@@ -516,6 +662,33 @@ class _KDTreeIndex:
             keys.cpu().numpy(), k=list(range(1, k + 1)), workers=self.workers
         )
         return torch.from_numpy(distance), torch.from_numpy(index.astype(np.int64))
+
+    # Queries searched per call of search_within: sorted by bound, so that each call's
+    # bound (its largest) is tight for most of its queries.
+    _GROUP = 64
+
+    def search_within(
+        self, keys: torch.Tensor, k: int, bound: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`search`, for queries whose ``k``-th neighbour is known to lie within ``bound``."""
+        keys_np, bound_np = keys.cpu().numpy(), bound.cpu().numpy()
+        distance = np.empty((keys_np.shape[0], k))
+        index = np.empty((keys_np.shape[0], k), dtype=np.int64)
+        order = np.argsort(bound_np)
+        for start in range(0, order.shape[0], self._GROUP):
+            group = order[start : start + self._GROUP]
+            # Widened: the tree's own float64 distances may round past the bound.
+            limit = float(bound_np[group].max()) * (1 + 1e-9) + 1e-300
+            d, i = self.tree.query(
+                keys_np[group], k=list(range(1, k + 1)), workers=self.workers,
+                distance_upper_bound=limit,
+            )
+            distance[group], index[group] = d, i
+        lost = (index >= self.tree.n).any(-1)
+        if lost.any():
+            d, i = self.tree.query(keys_np[lost], k=list(range(1, k + 1)), workers=self.workers)
+            distance[lost], index[lost] = d, i
+        return torch.from_numpy(distance), torch.from_numpy(index)
 
 
 class _TorchIndex:

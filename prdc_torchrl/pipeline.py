@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
 from torchrl.envs import ObservationNorm
 from torchrl.objectives import SoftUpdate, TD3BCLoss
 from torchrl.record.loggers import Logger
@@ -62,8 +62,12 @@ def make_dataset(
 
 
 def make_replay_buffer(data: TensorDict, device: torch.device | str = "cpu") -> ReplayBuffer:
-    """The whole dataset in one uniformly sampled buffer on ``device``."""
-    buffer = ReplayBuffer(storage=LazyTensorStorage(data.shape[0], device=device))
+    """The whole dataset in one uniformly sampled buffer on ``device``.
+
+    A :class:`~torchrl.data.TensorDictReplayBuffer`: its samples carry each row's
+    dataset ``"index"``, which the neighbour search's ``state_candidates`` use.
+    """
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(data.shape[0], device=device))
     buffer.extend(data)
     return buffer
 
@@ -97,6 +101,7 @@ def make_prdc_loss(
     backend: str = "auto",
     kdtree_workers: int = 1,
     chunk_size: int = 131072,
+    state_candidates: int = 16,
     policy_noise: float = 0.2,
     noise_clip: float = 0.5,
     loss_function: str = "l2",
@@ -108,6 +113,7 @@ def make_prdc_loss(
     neighbors = NearestNeighborTransform(
         beta=beta, normalizer=normalizer, k=k, k_mode=k_mode, backend=backend,
         device=storage_device, kdtree_workers=kdtree_workers, chunk_size=chunk_size,
+        state_candidates=state_candidates,
     ).attach(replay_buffer)
     loss = PRDCLoss(
         networks["actor"], networks["qvalue"], neighbors=neighbors,

@@ -145,7 +145,8 @@ class PRDCOptimizationStepper(MetricsStepper):
         policy_action = loss.policy_action(batch)
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="prdc-search")
-        return self._pool.submit(neighbors.query, observation, policy_action)
+        index = batch.get(loss.tensor_keys.index, None)
+        return self._pool.submit(neighbors.query, observation, policy_action, index)
 
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
         loss = trainer.loss_module

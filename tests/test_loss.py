@@ -195,3 +195,39 @@ def test_state_dict_round_trips_index_parameters_with_the_loss():
     torch.manual_seed(3)
     out_target = target(data)
     assert torch.equal(out_source["loss_actor"], out_target["loss_actor"])
+
+
+def test_actor_loss_hands_the_batch_index_to_the_search_and_keeps_its_value():
+    g = torch.Generator().manual_seed(0)
+    obs = torch.cumsum(0.05 * torch.randn(400, 2, generator=g), 0)
+    act = torch.tanh(obs[:, :1])
+    data = transitions(obs, act)
+    norm = dataset_normalizer(obs)
+    plain = NearestNeighborTransform(beta=2.0, normalizer=norm).build(data)
+    shortcut = NearestNeighborTransform(beta=2.0, normalizer=norm, state_candidates=16).build(data)
+    searched = []
+    for name in ("search", "search_within"):
+        method = getattr(shortcut._index, name)
+        setattr(shortcut._index, name,
+                lambda q, *args, m=method: searched.append(q.shape[0]) or m(q, *args))
+    actor, critic = make_mlp_actor(2, 1), make_critic(2, 1)
+    batch = data[::4].clone()
+    batch.set("index", torch.arange(0, 400, 4))
+    torch.manual_seed(2)  # the expanded twin critics are drawn at construction
+    expected, _ = prdc(actor, critic, plain).actor_loss(batch)
+    torch.manual_seed(2)
+    got, _ = prdc(actor, critic, shortcut).actor_loss(batch)
+    assert torch.equal(got, expected)
+    assert sum(searched) < batch.shape[0]
+
+
+def test_actor_loss_evaluates_only_the_first_critic():
+    obs, act = torch.randn(16, 2), torch.rand(16, 1) * 2 - 1
+    data = transitions(obs, act)
+    neighbors = NearestNeighborTransform(beta=2.0).build(data)
+    # With the ensemble looped (not vmapped), each critic evaluation is one forward call.
+    prdc_loss = prdc(make_mlp_actor(2, 1), make_critic(2, 1), neighbors, deactivate_vmap=True)
+    calls = []
+    prdc_loss.qvalue_network.module.register_forward_hook(lambda *args: calls.append(1))
+    prdc_loss.actor_loss(data[:8])
+    assert len(calls) == 1

@@ -221,3 +221,120 @@ def test_set_keys_renames_query_output():
 def test_k_larger_than_dataset_raises():
     with pytest.raises(ValueError, match="k=4 neighbours requested"):
         NearestNeighborTransform(beta=1.0, k=4).build(as_td(torch.zeros(3, 1), torch.zeros(3, 1)))
+
+
+# ---------------------------------------------------------------- state candidates
+def shortcut_pair(obs, act, size, k=1, k_mode="kth", backend="kdtree"):
+    norm = dataset_normalizer(obs)
+    make = lambda n: NearestNeighborTransform(  # noqa: E731
+        beta=2.0, normalizer=norm, k=k, k_mode=k_mode, backend=backend, state_candidates=n
+    ).build(as_td(obs, act))
+    return make(0), make(size)
+
+
+@pytest.mark.parametrize("backend", ["kdtree", "torch"])
+@pytest.mark.parametrize("k,k_mode", [(1, "kth"), (3, "kth"), (3, "mean")])
+@pytest.mark.parametrize("noise", [0.02, 0.3, 2.0])
+def test_state_candidates_return_the_backends_neighbours(backend, k, k_mode, noise):
+    obs, act = trajectory_data(2000, 4, 2, seed=3)
+    plain, shortcut = shortcut_pair(obs, act, 8, k, k_mode, backend)
+    rows = torch.arange(0, 2000, 5)
+    g = torch.Generator().manual_seed(5)
+    q_act = (act[rows] + noise * torch.randn(rows.shape[0], 2, generator=g)).clamp(-1, 1)
+    expected = plain.query(obs[rows], q_act)
+    got = shortcut.query(obs[rows], q_act, rows)
+    dist, idx = oracle(plain, obs[rows], q_act, obs, act)
+    unique = (dist[:, k] - dist[:, k - 1]) > 1e-9
+    assert torch.equal(got["index"][unique], expected["index"][unique])
+    assert torch.equal(got["distance"], expected["distance"])
+    torch.testing.assert_close(got["action"], expected["action"], rtol=0, atol=0)
+
+
+def count_backend_queries(transform):
+    """Counts the queries that reach the kd-tree (in full or within a bound)."""
+    calls = []
+    for name in ("search", "search_within"):
+        method = getattr(transform._index, name)
+
+        def counting(queries, *args, method=method):
+            calls.append(queries.shape[0])
+            return method(queries, *args)
+
+        setattr(transform._index, name, counting)
+    return calls
+
+
+def test_state_candidates_skip_the_backend_for_queries_near_their_own_row():
+    obs, act = trajectory_data(2000, 4, 2, seed=3)
+    _, shortcut = shortcut_pair(obs, act, 16)
+    calls = count_backend_queries(shortcut)
+    rows = torch.arange(0, 2000, 5)
+    shortcut.query(obs[rows], act[rows] + 1e-3, rows)
+    assert sum(calls) < rows.shape[0] // 4
+
+
+def test_state_candidates_fall_back_when_the_neighbour_is_off_the_list():
+    # Row 0's own action is far from the query; the nearest key is row 3, whose state
+    # is the farthest from row 0's, so it is not on row 0's 2-row list.
+    obs = torch.tensor([[0.0], [0.1], [0.2], [0.3], [5.0]])
+    act = torch.tensor([[-1.0], [-1.0], [-1.0], [1.0], [0.0]])
+    plain, shortcut = shortcut_pair(obs, act, 2)
+    assert 3 not in shortcut._shortcut.lists[0].tolist()
+    query = (obs[:1], torch.tensor([[1.0]]), torch.tensor([0]))
+    assert plain.query(*query[:2])["index"].tolist() == [3]
+    assert shortcut.query(*query)["index"].tolist() == [3]
+
+
+def test_state_candidates_search_in_full_when_the_index_names_another_state():
+    obs, act = trajectory_data(500, 3, 1, seed=4)
+    plain, shortcut = shortcut_pair(obs, act, 8)
+    calls = count_backend_queries(shortcut)
+    wrong = torch.arange(10) + 250  # rows whose states are not the queries'
+    got = shortcut.query(obs[:10], act[:10], wrong)
+    assert sum(calls) == 10
+    assert torch.equal(got["index"], plain.query(obs[:10], act[:10])["index"])
+
+
+def test_state_candidates_never_certify_states_repeated_beyond_the_list():
+    obs = torch.tensor([[0.0], [0.0], [0.0], [1.0], [1.0], [1.0]])  # two states, 3 rows each
+    act = torch.tensor([[-1.0], [0.0], [1.0], [-1.0], [0.0], [1.0]])
+    _, shortcut = shortcut_pair(obs, act, 2)
+    assert not shortcut._shortcut.usable.any()
+    calls = count_backend_queries(shortcut)
+    assert shortcut.query(obs[:1], torch.tensor([[0.9]]), torch.tensor([0]))["index"].tolist() == [2]
+    assert calls == [1]
+
+
+@pytest.mark.parametrize(
+    "index", [torch.tensor([0.0, 1.0]), torch.tensor([0]), torch.tensor([0, 99])]
+)
+def test_query_rejects_an_index_that_is_not_one_dataset_row_per_query(index):
+    obs, act = random_data(20, 2, 1, seed=0)
+    _, shortcut = shortcut_pair(obs, act, 4)
+    with pytest.raises(ValueError, match="NearestNeighborTransform: index"):
+        shortcut.query(obs[:2], act[:2], index)
+
+
+def test_state_candidates_fewer_than_k_raise():
+    with pytest.raises(ValueError, match="state_candidates"):
+        NearestNeighborTransform(beta=1.0, k=4, state_candidates=2)
+
+
+def test_kdtree_search_within_a_bound_too_small_still_finds_the_neighbours():
+    obs, act = random_data(300, 3, 2, seed=6)
+    transform = NearestNeighborTransform(beta=2.0, backend="kdtree", k=2).build(as_td(obs, act))
+    keys = transform.make_keys(obs[:20] + 0.1, act[:20])
+    expected = transform._index.search(keys, 2)
+    got = transform._index.search_within(keys, 2, torch.zeros(20, dtype=torch.float64))
+    assert torch.equal(got[1], expected[1]) and torch.equal(got[0], expected[0])
+
+
+def test_state_candidate_lists_built_in_blocks_equal_one_pass(monkeypatch):
+    from prdc_torchrl.neighbors import _StateCandidates
+
+    obs, act = trajectory_data(300, 3, 1, seed=7)
+    _, one_pass = shortcut_pair(obs, act, 8)
+    monkeypatch.setattr(_StateCandidates, "_BUILD_BLOCK", 7)
+    _, blocked = shortcut_pair(obs, act, 8)
+    assert torch.equal(blocked._shortcut.radius, one_pass._shortcut.radius)
+    assert torch.equal(blocked._shortcut.lists, one_pass._shortcut.lists)
