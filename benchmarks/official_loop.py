@@ -151,12 +151,12 @@ class OfficialPRDC:
 
     def load_from(self, loss) -> None:
         """Copies our pipeline's initial actor and twin critics into these networks."""
-        a = loss.actor_network_params["module", "1", "module"]
+        a = loss.actor_network_params["module"]  # nn.Sequential(Standardize, MLP..., tanh)
         with torch.no_grad():
-            for mine, theirs in ((self.actor.l1, "0"), (self.actor.l2, "2"), (self.actor.l3, "4")):
+            for mine, theirs in ((self.actor.l1, "1"), (self.actor.l2, "3"), (self.actor.l3, "5")):
                 mine.weight.copy_(a[theirs, "weight"])
                 mine.bias.copy_(a[theirs, "bias"])
-            q = loss.qvalue_network_params["module", "1", "module", "net"]
+            q = loss.qvalue_network_params["module", "net"]
             heads = ((self.critic.l1, self.critic.l2, self.critic.l3),
                      (self.critic.l4, self.critic.l5, self.critic.l6))
             for h, layers in enumerate(heads):

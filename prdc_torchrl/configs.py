@@ -94,6 +94,11 @@ class PRDCLossConfig(LossConfig):
     backend: str = "auto"
     kdtree_workers: int = 1
     chunk_size: int = 131072
+    # Lists of each row's 16 nearest dataset states let most searches skip the tree,
+    # exactly (NearestNeighborTransform). N=1M, M=23, idle (benchmarks/query_backends.py):
+    # 256 queries near 2.07 against 3.88 ms, mid 8.76 against 13.8, far 374 against 394;
+    # build 8.8 s. 32 lists: mid 4.98 ms, but a 24.9 s build; at N=2M with 29-D states,
+    # 16 lists take 61 s to build. 0 turns them off.
     state_candidates: int = 16
     policy_noise: float = 0.2
     noise_clip: float = 0.5

@@ -603,16 +603,21 @@ class _StateCandidates:
             lists = np.broadcast_to(np.arange(n), (n, n))
             radius = np.full(n, np.inf)
         else:
+            from tqdm.auto import tqdm
+
             tree = cKDTree(states)
             lists = np.empty((n, size), dtype=np.int32)
             radius = np.empty(n)
             # In blocks, so that the float64 distances of all k + 1 neighbours of all N
             # rows never exist at once; workers=-1: one pass at build time, unlike queries.
-            for start in range(0, n, self._BUILD_BLOCK):
-                block = states[start : start + self._BUILD_BLOCK]
-                distance, index = tree.query(block, k=size + 1, workers=-1)
-                lists[start : start + block.shape[0]] = index[:, :size]
-                radius[start : start + block.shape[0]] = distance[:, size]
+            # A minute at N = 2M: the bar shows on terminals only (disable=None).
+            with tqdm(total=n, desc="state candidates", unit="row", disable=None, leave=False) as bar:
+                for start in range(0, n, self._BUILD_BLOCK):
+                    block = states[start : start + self._BUILD_BLOCK]
+                    distance, index = tree.query(block, k=size + 1, workers=-1)
+                    lists[start : start + block.shape[0]] = index[:, :size]
+                    radius[start : start + block.shape[0]] = distance[:, size]
+                    bar.update(block.shape[0])
         self.lists = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32)).to(keys.device)
         self.radius = torch.from_numpy(radius).to(keys.device)
         # Rows whose own state is repeated more than K times can never be certified.
