@@ -611,7 +611,8 @@ class _StateCandidates:
             # In blocks, so that the float64 distances of all k + 1 neighbours of all N
             # rows never exist at once; workers=-1: one pass at build time, unlike queries.
             # A minute at N = 2M: the bar shows on terminals only (disable=None).
-            with tqdm(total=n, desc="state candidates", unit="row", disable=None, leave=False) as bar:
+            bar = tqdm(total=n, desc="state candidates", unit="row", disable=None, leave=False)
+            with bar:
                 for start in range(0, n, self._BUILD_BLOCK):
                     block = states[start : start + self._BUILD_BLOCK]
                     distance, index = tree.query(block, k=size + 1, workers=-1)
@@ -626,8 +627,9 @@ class _StateCandidates:
     def search(self, queries: torch.Tensor, rows: torch.Tensor, k: int, backend):
         """The ``k`` nearest keys of each query, through the lists where certified.
 
-        The others go to ``backend`` (the transform's index); a kd-tree is told that their ``k``-th neighbour is
-        no farther than their ``k``-th listed key, which prunes its search.
+        The others go to ``backend`` (the transform's index); a kd-tree is told that
+        their ``k``-th neighbour is no farther than their ``k``-th listed key (any ``k``
+        dataset keys bound it), which prunes its search.
         """
         own_state = self.keys[rows, : self.obs_dim]
         eligible = self.usable[rows] & (queries[:, : self.obs_dim] == own_state).all(-1)
