@@ -621,8 +621,6 @@ class _StateCandidates:
                     bar.update(block.shape[0])
         self.lists = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32)).to(keys.device)
         self.radius = torch.from_numpy(radius).to(keys.device)
-        # Rows whose own state is repeated more than K times can never be certified.
-        self.usable = self.radius > 0
 
     def search(self, queries: torch.Tensor, rows: torch.Tensor, k: int, backend):
         """The ``k`` nearest keys of each query, through the lists where certified.
@@ -632,7 +630,9 @@ class _StateCandidates:
         dataset keys bound it), which prunes its search.
         """
         own_state = self.keys[rows, : self.obs_dim]
-        eligible = self.usable[rows] & (queries[:, : self.obs_dim] == own_state).all(-1)
+        # radius 0: the row's state repeats more than K times, nothing can be certified.
+        radius = self.radius[rows]
+        eligible = (radius > 0) & (queries[:, : self.obs_dim] == own_state).all(-1)
         if not bool(eligible.any()):
             return backend.search(queries, k)
         lists = self.lists[rows].long()
@@ -641,7 +641,7 @@ class _StateCandidates:
         index = lists.gather(-1, order)[:, :k]
         distance = sq[:, :k].sqrt()
         certified = eligible & (
-            distance[:, -1] * (1 + self._MARGIN) < self.radius[rows] * (1 - self._MARGIN)
+            distance[:, -1] * (1 + self._MARGIN) < radius * (1 - self._MARGIN)
         )
         if bool(certified.all()):
             return distance, index

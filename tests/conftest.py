@@ -65,3 +65,17 @@ def transitions(observation, action, seed=0, obs_key="observation", act_key="act
         },
         batch_size=[n],
     )
+
+
+def count_backend_queries(transform):
+    """Counts the queries that reach the kd-tree (in full or within a bound)."""
+    calls = []
+    for name in ("search", "search_within"):
+        method = getattr(transform._index, name)
+
+        def counting(queries, *args, method=method):
+            calls.append(queries.shape[0])
+            return method(queries, *args)
+
+        setattr(transform._index, name, counting)
+    return calls

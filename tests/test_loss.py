@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from conftest import make_actor, make_critic, make_mlp_actor, transitions
+from conftest import count_backend_queries, make_actor, make_critic, make_mlp_actor, transitions
 from torchrl.objectives import SoftUpdate, TD3BCLoss
 
 from prdc_torchrl import NearestNeighborTransform, PRDCLoss, dataset_normalizer
@@ -205,11 +205,7 @@ def test_actor_loss_hands_the_batch_index_to_the_search_and_keeps_its_value():
     norm = dataset_normalizer(obs)
     plain = NearestNeighborTransform(beta=2.0, normalizer=norm).build(data)
     shortcut = NearestNeighborTransform(beta=2.0, normalizer=norm, state_candidates=16).build(data)
-    searched = []
-    for name in ("search", "search_within"):
-        method = getattr(shortcut._index, name)
-        setattr(shortcut._index, name,
-                lambda q, *args, m=method: searched.append(q.shape[0]) or m(q, *args))
+    searched = count_backend_queries(shortcut)
     actor, critic = make_mlp_actor(2, 1), make_critic(2, 1)
     batch = data[::4].clone()
     batch.set("index", torch.arange(0, 400, 4))

@@ -2,6 +2,7 @@
 
 import pytest
 import torch
+from conftest import count_backend_queries
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorStorage
@@ -250,20 +251,6 @@ def test_state_candidates_return_the_backends_neighbours(backend, k, k_mode, noi
     torch.testing.assert_close(got["action"], expected["action"], rtol=0, atol=0)
 
 
-def count_backend_queries(transform):
-    """Counts the queries that reach the kd-tree (in full or within a bound)."""
-    calls = []
-    for name in ("search", "search_within"):
-        method = getattr(transform._index, name)
-
-        def counting(queries, *args, method=method):
-            calls.append(queries.shape[0])
-            return method(queries, *args)
-
-        setattr(transform._index, name, counting)
-    return calls
-
-
 def test_state_candidates_skip_the_backend_for_queries_near_their_own_row():
     obs, act = trajectory_data(2000, 4, 2, seed=3)
     _, shortcut = shortcut_pair(obs, act, 16)
@@ -299,7 +286,7 @@ def test_state_candidates_never_certify_states_repeated_beyond_the_list():
     obs = torch.tensor([[0.0], [0.0], [0.0], [1.0], [1.0], [1.0]])  # two states, 3 rows each
     act = torch.tensor([[-1.0], [0.0], [1.0], [-1.0], [0.0], [1.0]])
     _, shortcut = shortcut_pair(obs, act, 2)
-    assert not shortcut._shortcut.usable.any()
+    assert not (shortcut._shortcut.radius > 0).any()
     calls = count_backend_queries(shortcut)
     assert shortcut.query(obs[:1], torch.tensor([[0.9]]), torch.tensor([0]))["index"].tolist() == [2]
     assert calls == [1]
