@@ -130,7 +130,8 @@ def build(
     *,
     backend: str = "kdtree",
     overlap_search: bool = False,
-    kdtree_workers: int | None = None,
+    kdtree_workers: int = 1,
+    torch_threads: int = 1,
     networks: dict | None = None,
     replay_buffer=None,
     normalizer=None,
@@ -161,12 +162,8 @@ def build(
         loss = make_prdc_loss(
             networks, replay_buffer, normalizer, alpha=ALPHA, beta=BETA, backend=backend,
             deactivate_vmap=deactivate_vmap, state_candidates=state_candidates,
+            kdtree_workers=kdtree_workers, torch_threads=torch_threads,
         )
-        if kdtree_workers is not None:
-            # make_prdc_loss does not expose it; the built index reads it at each query.
-            loss.neighbors.kdtree_workers = kdtree_workers
-            if hasattr(loss.neighbors._index, "workers"):
-                loss.neighbors._index.workers = kdtree_workers
     elif algo == "td3bc":
         loss = make_td3bc_loss(
             networks, replay_buffer, normalizer, alpha=ALPHA, deactivate_vmap=deactivate_vmap

@@ -15,9 +15,10 @@ updates with a Python loop over parameters (``tau = 0.005``). It is a yardstick.
 
 Ours: the real ``PRDCTrainer`` (``make_trainer``: no logger, no progress bar, no
 checkpoint, no evaluation) over ``make_prdc_loss`` + ``make_td3_stepper`` with the
-library defaults (backend auto = kdtree on the CPU, ``kdtree_workers=1``,
+library defaults (backend auto: on the CPU the kd-tree or the brute-force scan,
+whichever has cost less lately; ``kdtree_workers=1``, ``torch_threads=1``,
 ``state_candidates=16``, ``overlap_search=False``); a second arm with
-``overlap_search=True``.
+``torch_threads=2``, so that its scan uses both cores as the official search does.
 
 Fairness: same data; both start from the same weights (ours are copied into the
 official networks; the state normalisation is the same function, applied in the
@@ -207,14 +208,14 @@ class OfficialPRDC:
 
 # ----------------------------------------------------------------- the arms
 class OursArm:
-    def __init__(self, name, data, normalizer, networks, overlap):
+    def __init__(self, name, data, normalizer, networks, torch_threads):
         self.name = name
         self.threads = 1
         self.rb = make_replay_buffer(data)
         torch.manual_seed(0)  # the twin critics are drawn when the loss is built
         self.loss = make_prdc_loss(copy.deepcopy(networks), self.rb, normalizer,
-                                   alpha=ALPHA, beta=BETA)
-        self.stepper = make_td3_stepper(self.loss, overlap_search=overlap)
+                                   alpha=ALPHA, beta=BETA, torch_threads=torch_threads)
+        self.stepper = make_td3_stepper(self.loss)
         self.trainer = make_trainer(self.loss, self.rb, self.stepper, total_steps=1,
                                     progress_bar=False, steps_per_batch=100,
                                     checkpoint_interval=10**9)
@@ -250,9 +251,9 @@ def compare(label, data, segments, seg_steps, official_threads):
     torch.manual_seed(0)
     networks = make_networks(data["observation"].shape[-1], data["action"].shape[-1], normalizer)
     t0 = time.perf_counter()
-    ours = OursArm("ours ovl=F", data, normalizer, networks, overlap=False)
+    ours = OursArm("ours", data, normalizer, networks, torch_threads=1)
     build_ours = time.perf_counter() - t0
-    ours_t = OursArm("ours ovl=T", data, normalizer, networks, overlap=True)
+    ours_t = OursArm("ours scan t=2", data, normalizer, networks, torch_threads=2)
     t0 = time.perf_counter()
     official = OfficialArm("official t=1", data, ours.loss, threads=1)
     build_official = time.perf_counter() - t0
@@ -276,7 +277,7 @@ def compare(label, data, segments, seg_steps, official_threads):
         row = {"steps": f"{seg * seg_steps}-{(seg + 1) * seg_steps}"}
         for arm in arms:
             row[f"{arm.name} st/s"] = sps[arm.name]
-        row["ours/official t=1"] = sps["ours ovl=F"] / sps["official t=1"]
+        row["ours/official t=1"] = sps["ours"] / sps["official t=1"]
         rows.append(row)
         print(f"  [{label}] segment {seg + 1}/{segments} done", flush=True)
     for arm in arms:
@@ -287,8 +288,8 @@ def compare(label, data, segments, seg_steps, official_threads):
     summary = {"dataset": label, "steps/arm": total_steps}
     for arm in arms:
         summary[f"{arm.name} st/s"] = total_steps / totals[arm.name]
-    summary["ours/official t=1"] = totals["official t=1"] / totals["ours ovl=F"]
-    summary["ours ovl=T/official t=1"] = totals["official t=1"] / totals["ours ovl=T"]
+    summary["ours/official t=1"] = totals["official t=1"] / totals["ours"]
+    summary["ours scan t=2/official t=1"] = totals["official t=1"] / totals["ours scan t=2"]
     return summary
 
 

@@ -13,18 +13,14 @@ Every configuration sees the same 256 queries in each repetition; the order of t
 configurations rotates between repetitions; the table reports medians.
 
 Configurations: ``kdtree`` with ``kdtree_workers=1`` (the library default) and ``-1``
-(the official code's), ``torch`` (chunked float32 GEMM, default ``chunk_size``),
-``kdtree sc=K``: ``kdtree`` with ``state_candidates=K`` (K = 8, 16, 32), queried with
-each query's dataset row (``query(obs, act, index)``, as the PRDC loss does with a
-``TensorDictReplayBuffer``; the build of the lists is timed), and, as experiments that
-the library does not offer as options:
-
-- ``torch chunk=16384``: the same backend with a cache-sized chunk;
-- ``kdtree+ub``: cKDTree queried with ``distance_upper_bound`` set from each query's
-  own dataset row. The batch's states are dataset states, so the row it was sampled
-  from is at distance ``||pi(s) - a_row||`` and bounds the nearest distance: pruning
-  with it is exact. Queries are sorted by that bound and searched in 4 groups, each
-  with its group's largest bound (scipy takes a scalar bound).
+(the official code's); ``torch`` (the brute-force scan, default ``chunk_size``) with
+``torch_threads`` 1 and 2; ``auto`` (on the CPU: the tree or the scan, whichever has
+cost less per query lately); ``kdtree sc=K`` with ``state_candidates=K`` (16, 32);
+``auto sc=16`` (the ``prdc-train`` default) with 1 and 2 scan threads. Configurations
+with ``sc`` are queried with each query's dataset row (``query(obs, act, index)``, as the
+PRDC loss does with a ``TensorDictReplayBuffer``); the build of the lists is timed.
+``auto`` keeps one cost history per regime (in training the regime drifts over
+thousands of steps, while this loop changes it at every call).
 
 Exactness: on a subsample of queries per regime, every configuration's index is
 compared with a float64 brute-force oracle written here (explicit differences, no
@@ -95,81 +91,66 @@ def oracle(keys64: torch.Tensor, queries64: torch.Tensor, rows: int = 8192):
     return best_i, best_d.sqrt()
 
 
-class UpperBoundKDTree:
-    """Experiment: cKDTree pruned by each query's own-row distance (exact, see module doc)."""
-
-    def __init__(self, transform: NearestNeighborTransform, groups: int = 4) -> None:
-        self.t = transform
-        self.tree = transform._index.tree
-        self.groups = groups
-
-    def query(self, observation, action, own_action):
-        keys = self.t.make_keys(observation, action).numpy()
-        own = (action.double() - own_action.double()).norm(dim=-1).numpy()
-        index = np.empty(keys.shape[0], dtype=np.int64)
-        distance = np.empty(keys.shape[0])
-        order = np.argsort(own)
-        for group in np.array_split(order, self.groups):
-            bound = own[group].max() * (1 + 1e-6) + 1e-9
-            d, i = self.tree.query(keys[group], k=[1], workers=1, distance_upper_bound=bound)
-            index[group], distance[group] = i[:, 0], d[:, 0]
-        missing = index >= self.tree.n  # cannot happen; guards the rounding margin
-        if missing.any():
-            d, i = self.tree.query(keys[missing], k=[1], workers=1)
-            index[missing], distance[missing] = i[:, 0], d[:, 0]
-        index_t = torch.from_numpy(index)
-        return {
-            "index": index_t,
-            "action": self.t._actions[index_t],
-            "distance": torch.from_numpy(distance).float(),
-        }
-
-
-def make_configs(data, normalizer, quick: bool):
+def make_configs(data, normalizer):
     builds = {}
-    t0 = time.perf_counter()
-    kd = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend="kdtree").build(data)
-    builds["kdtree"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    th = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend="torch").build(data)
-    builds["torch"] = time.perf_counter() - t0
-    th_small = NearestNeighborTransform(
-        beta=BETA, normalizer=normalizer, backend="torch", chunk_size=16384
-    )
-    # Shares the built torch index; only the chunk size differs.
-    th_small._index = th._index.__class__.__new__(th._index.__class__)
-    th_small._index.__dict__.update(th._index.__dict__, chunk_size=16384)
-    th_small._observations, th_small._actions = th._observations, th._actions
-    th_small._source, th_small._stale = th._source, False
-    ub = UpperBoundKDTree(kd)
-    shortcuts = {}
-    for size in (8, 16, 32):
+
+    def timed_build(name, **kwargs):
         t0 = time.perf_counter()
-        shortcuts[size] = NearestNeighborTransform(
-            beta=BETA, normalizer=normalizer, backend="kdtree", state_candidates=size
-        ).build(data)
-        builds[f"kdtree sc={size}"] = time.perf_counter() - t0
+        t = NearestNeighborTransform(beta=BETA, normalizer=normalizer, **kwargs).build(data)
+        builds[name] = time.perf_counter() - t0
+        return t
+
+    kd = timed_build("kdtree", backend="kdtree")
+    th = timed_build("torch", backend="torch")
+    auto = timed_build("auto", backend="auto")
+    shortcuts = {size: timed_build(f"kdtree sc={size}", backend="kdtree", state_candidates=size)
+                 for size in (16, 32)}
+    auto_sc = timed_build("auto sc=16", backend="auto", state_candidates=16)
 
     def kd_query(workers):
-        def q(obs, act, own, rows):
+        def q(obs, act, rows, regime):
             kd._index.workers = workers
             return kd.query(obs, act)
 
         return q
 
+    def torch_query(threads):
+        def q(obs, act, rows, regime):
+            th._index.threads = threads
+            return th.query(obs, act)
+
+        return q
+
+    def auto_query(t, threads, with_rows):
+        # One cost history per regime: in training the regime drifts over thousands of
+        # steps, while this loop alternates regimes at every call.
+        costs = {}
+        calibrated = (t._index.tree_cost, t._index.scan_cost)
+
+        def q(obs, act, rows, regime):
+            index = t._index
+            index.scan.threads = threads
+            index.tree_cost, index.scan_cost = costs.get(regime, calibrated)
+            out = t.query(obs, act, rows if with_rows else None)
+            costs[regime] = (index.tree_cost, index.scan_cost)
+            return out
+
+        return q
+
     def sc_query(size):
-        return lambda obs, act, own, rows: shortcuts[size].query(obs, act, rows)
+        return lambda obs, act, rows, regime: shortcuts[size].query(obs, act, rows)
 
     configs = {
         "kdtree w=1": kd_query(1),
         "kdtree w=-1": kd_query(-1),
-        "torch": lambda obs, act, own, rows: th.query(obs, act),
-        "torch chunk=16384": lambda obs, act, own, rows: th_small.query(obs, act),
-        "kdtree+ub (exp.)": lambda obs, act, own, rows: ub.query(obs, act, own),
+        "torch t=1": torch_query(1),
+        "torch t=2": torch_query(2),
+        "auto t=1": auto_query(auto, 1, False),
         **{f"kdtree sc={size}": sc_query(size) for size in shortcuts},
+        "auto sc=16 t=1": auto_query(auto_sc, 1, True),
+        "auto sc=16 t=2": auto_query(auto_sc, 2, True),
     }
-    auto = NearestNeighborTransform(beta=BETA, normalizer=normalizer, backend="auto")
-    return configs, builds, auto.resolved_backend(), kd
+    return configs, builds
 
 
 def time_queries(data, configs, reps: dict, seed: int = 1):
@@ -189,12 +170,12 @@ def time_queries(data, configs, reps: dict, seed: int = 1):
                 if rep >= reps[name]:
                     continue
                 t0 = time.perf_counter()
-                configs[name](obs, act, own, idx)
+                configs[name](obs, act, idx, regime)
                 times[(regime, name)].append(time.perf_counter() - t0)
     return times
 
 
-def exactness(data, normalizer, configs, kd, n_queries: int, seed: int = 2):
+def exactness(data, normalizer, configs, n_queries: int, seed: int = 2):
     g = torch.Generator().manual_seed(seed)
     obs_all, act_all = data["observation"], data["action"]
     # The oracle's keys, computed here in float64 (not with the transform's make_keys).
@@ -209,7 +190,7 @@ def exactness(data, normalizer, configs, kd, n_queries: int, seed: int = 2):
         q64 = torch.cat([BETA * (obs.double() - loc) / scale, act.double()], -1)
         ref_i, ref_d = oracle(keys64, q64)
         for name, fn in configs.items():
-            out = fn(obs, act, own, idx)
+            out = fn(obs, act, idx, regime)
             got = out["index"].reshape(-1)
             same = got == ref_i
             got_d = (q64 - keys64[got]).pow(2).sum(-1).sqrt()
@@ -248,19 +229,21 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int, state_candida
     build_s = time.perf_counter() - t0
     peak = peak_rss()
     after = rss_bytes()
-    if backend == "kdtree":
-        tree = t._index.tree
-        held = tree.data.nbytes + tree.indices.nbytes
-        what = f"tree.data + tree.indices (+{tree.size} nodes)"
-        if t._shortcut is not None:
-            held += t._shortcut.lists.nbytes + t._shortcut.radius.nbytes
-            what += " + lists + radius"
-    else:
-        ix = t._index
-        held = ix.keys64.nbytes + ix.keys32.nbytes + ix.sq_norms32.nbytes
-        what = "keys64 + keys32 + sq_norms32"
+    held, parts = 0, []
+    if backend == "kdtree" or backend == "auto":
+        tree = t._index.tree if backend == "kdtree" else t._index.tree.tree
+        held += tree.data.nbytes + tree.indices.nbytes
+        parts.append(f"tree.data + tree.indices (+{tree.size} nodes)")
+    if backend == "torch" or backend == "auto":
+        scan = t._index if backend == "torch" else t._index.scan
+        held += scan.keys64.nbytes + scan.keys32.nbytes + scan.sq_norms32.nbytes
+        parts.append("keys64 + keys32 + sq_norms32")
+    if t._shortcut is not None:
+        held += t._shortcut.lists.nbytes + t._shortcut.radius.nbytes
+        parts.append("lists + radius")
+    what = " + ".join(parts)
     q_t = []
-    for _ in range(5 if backend == "kdtree" else 1):
+    for _ in range(5 if backend != "torch" else 1):
         t0 = time.perf_counter()
         t.query(obs, act, idx)
         q_t.append(time.perf_counter() - t0)
@@ -284,7 +267,7 @@ def memory_section(n: int, obs_dim: int, act_dim: int, threads: int):
     import sys
 
     rows = []
-    for backend, state_candidates in (("kdtree", 0), ("kdtree", 16), ("torch", 0)):
+    for backend, state_candidates in (("kdtree", 0), ("kdtree", 16), ("torch", 0), ("auto", 16)):
         out = subprocess.run(
             [sys.executable, __file__, "--memory-child", backend, str(n), str(obs_dim),
              str(act_dim), str(state_candidates), "--threads", str(threads)],
@@ -315,9 +298,8 @@ def main() -> None:
     print(f"N={n}, M=23 (obs 17 + act 6), beta={BETA}, batch={BATCH}\n")
     data = synthetic_dataset(n, 17, 6)
     normalizer = dataset_normalizer(data["observation"])
-    configs, builds, auto, kd = make_configs(data, normalizer, args.quick)
-    print("build time: " + ", ".join(f"{k} {v:.2f} s" for k, v in builds.items())
-          + f"; 'auto' resolves to {auto!r} on the CPU\n")
+    configs, builds = make_configs(data, normalizer)
+    print("build time: " + ", ".join(f"{k} {v:.2f} s" for k, v in builds.items()) + "\n")
 
     reps = {c: (reps_torch if c.startswith("torch") else reps_kd) for c in configs}
     times = time_queries(data, configs, reps)
@@ -331,12 +313,12 @@ def main() -> None:
     print_table(rows)
 
     print(f"\nexactness vs float64 brute-force oracle ({n_exact} queries per regime)")
-    ex = exactness(data, normalizer, configs, kd, n_exact)
+    ex = exactness(data, normalizer, configs, n_exact)
     print_table(ex)
     all_ok = all(r["wrong"] == 0 for r in ex)
     print(f"EXACTNESS: {'all configurations exact' if all_ok else 'MISMATCH FOUND'}")
 
-    del data, configs, kd
+    del data, configs
     gc.collect()
     print(f"\nindex build and memory at N={n_mem}, M=37 (obs 29 + act 8)")
     print("(each backend built in a fresh subprocess; the query is one near-regime batch)")

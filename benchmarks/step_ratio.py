@@ -12,12 +12,13 @@ What is timed, per step: ``batch = rb.sample(256)`` (through the buffer's transf
 and soft update every 2nd call): exactly what ``PRDCTrainer`` runs per step, minus its
 hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_num_threads(1)``.
 
-(a) a real training run: TD3+BC, PRDC (kdtree) and PRDC (kdtree with
-    ``state_candidates=16``, the ``prdc-train`` default) train from the same initial
-    weights, interleaved in segments; each segment reports ms/step of
-    each arm, the ratios and PRDC's mean ``nn_distance`` (the distance from
-    ``(beta z(s), pi(s))`` to its neighbour, logged by the stepper). The random initial
-    policy is far from the data and comes nearer as it trains.
+(a) a real training run: TD3+BC and PRDC with ``state_candidates=16`` on three
+    backends (``kdtree``; ``auto``, the ``prdc-train`` default, with the scan on 1
+    and on 2 threads) train from the same initial weights, interleaved in segments;
+    each segment reports TD3+BC's ms/step, each PRDC arm's ratio to it, and the
+    mean ``nn_distance`` of the default arm (the distance from ``(beta z(s), pi(s))``
+    to its neighbour, logged by the stepper). The random initial policy is far from
+    the data and comes nearer as it trains.
 
 (b) synthetic regimes. The search must see queries of a given regime while everything
     else stays the cost of a real step. For this, the PRDC loss's ``policy_action``
@@ -31,9 +32,11 @@ hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_nu
     ``nn_distance`` of each regime is printed, to place (a)'s segments among them.
     Blocks of steps of each arm are interleaved (order rotating), repeated, and the
     medians of ms/step and of the per-repetition ratio PRDC/TD3+BC are reported.
-    Configurations: kdtree (``kdtree_workers=1``), kdtree with ``state_candidates=16``
-    with the search overlapping the critic step or not, and the torch backend (near and
-    far only: it costs the same everywhere).
+    Before each timed block, ``WARMUP`` untimed steps let ``auto``'s cost history see
+    the regime. Configurations, all with ``state_candidates=16`` except ``torch``:
+    ``kdtree``; ``auto`` (default), with the search overlapping the critic step or
+    not, and with 2 scan threads; ``torch`` (near and far only: it costs the same
+    everywhere).
 
 Run: ``python benchmarks/step_ratio.py [--quick]``.
 """
@@ -63,13 +66,12 @@ from _common import (
 class Arm:
     """One algorithm/configuration: a loss, its stepper, its buffer."""
 
-    def __init__(self, name, data, normalizer, networks, algo, backend="kdtree",
-                 overlap=False, workers=None, deactivate_vmap=True, state_candidates=0):
+    def __init__(self, name, data, normalizer, networks, algo, backend="auto",
+                 torch_threads=1, state_candidates=16):
         self.name = name
         self.loss, self.stepper, self.rb = build(
-            data, algo, backend=backend, overlap_search=overlap, kdtree_workers=workers,
-            networks=networks, normalizer=normalizer, deactivate_vmap=deactivate_vmap,
-            state_candidates=state_candidates,
+            data, algo, backend=backend, torch_threads=torch_threads,
+            networks=networks, normalizer=normalizer, state_candidates=state_candidates,
         )
         self.trainer = fake_trainer(self.loss)
 
@@ -94,12 +96,8 @@ class Arm:
 
         loss.__dict__["policy_action"] = policy_action
 
-    def configure(self, overlap: bool | None = None, workers: int | None = None) -> None:
-        if overlap is not None:
-            self.stepper.overlap_search = overlap
-        if workers is not None:
-            self.loss.neighbors.kdtree_workers = workers
-            self.loss.neighbors._index.workers = workers
+    def configure(self, overlap: bool) -> None:
+        self.stepper.overlap_search = overlap
 
     def close(self):
         self.stepper.shutdown()
@@ -108,30 +106,26 @@ class Arm:
 def training_run(data, normalizer, networks, segments: int, seg_steps: int):
     arms = [
         Arm("td3bc", data, normalizer, networks, "td3bc"),
-        Arm("prdc kd", data, normalizer, networks, "prdc"),
-        Arm("prdc kd sc=16", data, normalizer, networks, "prdc", state_candidates=16),
+        Arm("kdtree sc=16", data, normalizer, networks, "prdc", backend="kdtree"),
+        Arm("auto sc=16", data, normalizer, networks, "prdc"),
+        Arm("auto sc=16 t=2", data, normalizer, networks, "prdc", torch_threads=2),
     ]
+    prdc = [arm.name for arm in arms[1:]]
     rows = []
     totals = {a.name: 0.0 for a in arms}
     for seg in range(segments):
         ms, dist = {}, {}
-        order = arms[seg % 3 :] + arms[: seg % 3]
+        order = arms[seg % len(arms) :] + arms[: seg % len(arms)]
         for arm in order:
             ms[arm.name] = arm.run(seg_steps) * 1e3
             totals[arm.name] += ms[arm.name] * seg_steps / 1e3
             metrics = arm.stepper.pop_metrics()
             if "nn_distance" in metrics:
                 dist[arm.name] = float(metrics["nn_distance"])
-        rows.append({
-            "steps": f"{seg * seg_steps}-{(seg + 1) * seg_steps}",
-            "nn_dist kd": dist["prdc kd"],
-            "nn_dist sc": dist["prdc kd sc=16"],
-            "td3bc ms": ms["td3bc"],
-            "prdc kd ms": ms["prdc kd"],
-            "prdc sc ms": ms["prdc kd sc=16"],
-            "ratio kd": ms["prdc kd"] / ms["td3bc"],
-            "ratio sc": ms["prdc kd sc=16"] / ms["td3bc"],
-        })
+        row = {"steps": f"{seg * seg_steps}-{(seg + 1) * seg_steps}",
+               "nn_dist": dist[prdc[1]], "td3bc ms": ms["td3bc"]}
+        row.update({f"{name} ratio": ms[name] / ms["td3bc"] for name in prdc})
+        rows.append(row)
         print(f"  segment {seg + 1}/{segments} done", flush=True)
     for arm in arms:
         arm.close()
@@ -140,21 +134,23 @@ def training_run(data, normalizer, networks, segments: int, seg_steps: int):
 
 def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regimes):
     td3 = Arm("td3bc", data, normalizer, networks, "td3bc")
-    kd = Arm("prdc kdtree", data, normalizer, networks, "prdc", backend="kdtree")
-    sc = Arm("prdc kdtree sc=16", data, normalizer, networks, "prdc", state_candidates=16)
-    th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch")
-    # (label, arm, overlap, kdtree workers, regimes)
+    kd = Arm("prdc kdtree sc=16", data, normalizer, networks, "prdc", backend="kdtree")
+    auto = Arm("prdc auto sc=16", data, normalizer, networks, "prdc")
+    auto2 = Arm("prdc auto sc=16 t=2", data, normalizer, networks, "prdc", torch_threads=2)
+    th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch",
+             state_candidates=0)
+    # (label, arm, overlap, regimes)
     configs = [
-        ("kdtree ovl=F", kd, False, 1, REGIMES),
-        ("kdtree sc=16 ovl=F", sc, False, 1, REGIMES),
-        ("kdtree sc=16 ovl=T", sc, True, 1, REGIMES),
-        ("torch ovl=F", th, False, None, torch_regimes),
+        ("kdtree sc=16", kd, False, REGIMES),
+        ("auto sc=16 (default)", auto, False, REGIMES),
+        ("auto sc=16 ovl=T", auto, True, REGIMES),
+        ("auto sc=16 t=2", auto2, False, REGIMES),
+        ("torch", th, False, torch_regimes),
     ]
-    # warm-up
-    td3.run(20)
-    for arm in (kd, sc, th):
+    arms = (td3, kd, auto, auto2, th)
+    for arm in arms:
         arm.set_regime("near")
-        arm.run(2 if arm is th else 20)
+        arm.run(20)
         arm.stepper.pop_metrics()
     ms = {}
     ratio = {}
@@ -165,28 +161,34 @@ def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regime
             td3.stepper.pop_metrics()
             ms.setdefault(("td3bc", regime), []).append(base * 1e3)
             order = configs[rep % len(configs) :] + configs[: rep % len(configs)]
-            for label, arm, overlap, workers, regs in order:
+            for label, arm, overlap, regs in order:
                 if regime not in regs:
                     continue
-                arm.configure(overlap=overlap, workers=workers)
+                arm.configure(overlap)
                 arm.set_regime(regime)
-                n = steps["torch"] if arm is th else steps[regime]
-                t = arm.run(n)
+                # Untimed: lets auto's cost history see the regime, as it would after a
+                # drift of thousands of steps in training.
+                arm.run(WARMUP)
+                arm.stepper.pop_metrics()
+                t = arm.run(steps[regime])
                 m = arm.stepper.pop_metrics()
                 ms.setdefault((label, regime), []).append(t * 1e3)
                 ratio.setdefault((label, regime), []).append(t / base)
                 dist.setdefault(regime, []).append(float(m["nn_distance"]))
         print(f"  repetition {rep + 1}/{reps} done", flush=True)
-    for arm in (td3, kd, sc, th):
+    for arm in arms:
         arm.close()
     rows = [{"config": "td3bc", **{f"{r} ms": median(ms[("td3bc", r)]) for r in REGIMES}}]
-    for label, _, _, _, regs in configs:
+    for label, _, _, regs in configs:
         row = {"config": label}
         for r in REGIMES:
             row[f"{r} ms"] = median(ms[(label, r)]) if r in regs else "-"
             row[f"{r} ratio"] = median(ratio[(label, r)]) if r in regs else "-"
         rows.append(row)
     return rows, {r: median(dist[r]) for r in REGIMES}
+
+
+WARMUP = 6
 
 
 def main() -> None:
@@ -198,11 +200,11 @@ def main() -> None:
     torch.set_num_threads(1)
     if args.quick:
         n, segments, seg_steps, reps = 50_000, 3, 40, 2
-        steps = {"td3bc": 40, "near": 40, "mid": 40, "far": 20, "torch": 4}
+        steps = {"td3bc": 40, "near": 40, "mid": 40, "far": 20}
         torch_regimes = ("near",)
     else:
         n, segments, seg_steps, reps = 1_000_000, 12, 250, 3
-        steps = {"td3bc": 100, "near": 100, "mid": 100, "far": 40, "torch": 10}
+        steps = {"td3bc": 100, "near": 100, "mid": 100, "far": 40}
         torch_regimes = ("near", "far")
     print(machine_line())
     print(f"N={n}, obs 17 + act 6 (M=23), batch {BATCH}, torch threads 1\n")
@@ -218,8 +220,8 @@ def main() -> None:
         total_steps = segments * seg_steps
         print("whole run: " + ", ".join(
             f"{k} {v / total_steps * 1e3:.2f} ms/step" for k, v in totals.items()))
-        print(f"whole-run ratio PRDC/TD3+BC: kdtree {totals['prdc kd'] / totals['td3bc']:.2f}, "
-              f"kdtree sc=16 {totals['prdc kd sc=16'] / totals['td3bc']:.2f}\n")
+        print("whole-run ratio PRDC/TD3+BC: " + ", ".join(
+            f"{k} {v / totals['td3bc']:.2f}" for k, v in totals.items() if k != "td3bc") + "\n")
 
     if not args.skip_regimes:
         print(f"(b) synthetic regimes: {reps} repetitions, steps per block {steps}")

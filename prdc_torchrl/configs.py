@@ -14,7 +14,7 @@ They are stored next to TorchRL's own configs (importing
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 from torchrl.trainers.algorithms.configs.common import ConfigBase
@@ -93,7 +93,10 @@ class PRDCLossConfig(LossConfig):
     k_mode: str = "kth"
     backend: str = "auto"
     kdtree_workers: int = 1
-    chunk_size: int = 131072
+    # Threads of the brute-force scan on the CPU; -1 for all cores.
+    torch_threads: int = 1
+    # None: 8192 keys per matrix product on the CPU, 131072 on CUDA.
+    chunk_size: Optional[int] = None
     # Lists of each row's 16 nearest dataset states let most searches skip the tree,
     # exactly (NearestNeighborTransform). N=1M, M=23, idle (benchmarks/query_backends.py):
     # 256 queries near 2.07 against 3.88 ms, mid 8.76 against 13.8, far 374 against 394;

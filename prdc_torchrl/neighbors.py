@@ -8,6 +8,8 @@ like :class:`~torchrl.envs.ObservationNorm` is.
 
 from __future__ import annotations
 
+import os
+import time
 import weakref
 from dataclasses import dataclass
 from typing import Callable, Literal
@@ -109,14 +111,18 @@ class NearestNeighborTransform(Transform):
       :math:`O(M \log N)` when the query lies near the data, and grows towards
       :math:`O(N M)` far from it (early in training, or with a small ``beta``). A query
       on GPU tensors is copied to the host and back.
-    - ``"torch"``: brute force on the index's device. Squared distances are computed in
-      float32 as one matrix product per chunk of ``chunk_size`` keys, keeping a running
-      top-``candidates``; the candidates are then re-scored in float64. A query whose
-      float32 error bound cannot rule out a missed neighbour is recomputed in float64
-      over the whole dataset, so the result is always exact. Each query costs
-      :math:`O(N M)` regardless of where it lies; memory is ``12 N M`` bytes for the
-      keys plus ``4 B * chunk_size`` bytes of scratch.
-    - ``"auto"``: ``"torch"`` when the index lives on a CUDA device, else ``"kdtree"``.
+    - ``"torch"``: brute force on the index's device, exact. Squared distances are
+      computed in float32, one matrix product per chunk of ``chunk_size`` keys, and
+      only each block of 64 keys' minimum is kept. The blocks that a float32 error
+      bound cannot rule out are then re-scored in float64, so ties go to the lowest
+      row. Each query costs :math:`O(N M)` wherever it lies. Memory is ``12 N M``
+      bytes for the keys, plus ``4 B * chunk_size`` bytes of scratch.
+    - ``"auto"``: ``"torch"`` on CUDA. On the CPU, both the kd-tree and the scan are
+      built, and each search goes to the one that has cost less per query over the
+      recent searches (measured wall time). Near the data that is the tree; far from
+      it, the scan (N = 1M, M = 23, one thread: about 250 against 400 ms per 256
+      queries). Both answers are exact, so the choice changes the cost, not the
+      neighbour, except between keys at exactly equal distances.
 
     **State candidates** (``state_candidates=K > 0``) skip the search for queries whose
     state is a dataset state, the case of every PRDC actor update. Building the index
@@ -155,10 +161,10 @@ class NearestNeighborTransform(Transform):
             ``k`` nearest (the paper's appendix). Defaults to ``"kth"``.
         backend (str): ``"auto"``, ``"kdtree"`` or ``"torch"``. Defaults to ``"auto"``.
         device (torch.device, optional): where the index lives. Defaults to the CPU.
-        chunk_size (int): keys per matrix product of the ``"torch"`` backend.
-            Defaults to ``131072``.
-        candidates (int): candidates per query re-scored in float64 by the ``"torch"``
-            backend, at least ``k``. Defaults to ``32``.
+        chunk_size (int, optional): keys per matrix product of the brute-force scan.
+            Defaults to ``8192`` on the CPU (about 250 ms per 256 queries at N = 1M,
+            M = 23 on one thread, against 750 at 32768, since the chunk's distances
+            stay in cache), and ``131072`` on CUDA, which is not measured.
         state_candidates (int): rows listed per dataset row for the shortcut above,
             at least ``k``; ``0`` turns it off. Defaults to ``0``.
         kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores.
@@ -166,6 +172,9 @@ class NearestNeighborTransform(Transform):
             threads at every call, which costs more than a 256-query search near the
             data (measured here: 3.5 ms against 0.15 ms at N=10k, 2.4 ms against
             0.74 ms at N=1M, M=23).
+        torch_threads (int): CPU threads of the brute-force scan, ``-1`` for all
+            cores; the caller's ``torch.get_num_threads()`` is restored after each
+            search. Defaults to ``1``.
         observation_key (NestedKey): the state entry. Defaults to ``"observation"``.
         action_key (NestedKey): the action entry. Defaults to ``"action"``.
         index_key (NestedKey): the entry of a sampled batch holding each row's dataset
@@ -222,10 +231,10 @@ class NearestNeighborTransform(Transform):
         k_mode: KMode = "kth",
         backend: Backend = "auto",
         device: torch.device | str | None = None,
-        chunk_size: int = 131072,
-        candidates: int = 32,
+        chunk_size: int | None = None,
         state_candidates: int = 0,
         kdtree_workers: int = 1,
+        torch_threads: int = 1,
         observation_key: NestedKey = "observation",
         action_key: NestedKey = "action",
         index_key: NestedKey = "index",
@@ -246,10 +255,6 @@ class NearestNeighborTransform(Transform):
                 f"{type(self).__name__}: backend must be 'auto', 'kdtree' or 'torch', "
                 f"got {backend!r}."
             )
-        if candidates < k:
-            raise ValueError(
-                f"{type(self).__name__}: candidates ({candidates}) must be >= k ({k})."
-            )
         if state_candidates < 0 or 0 < state_candidates < k:
             raise ValueError(
                 f"{type(self).__name__}: state_candidates must be 0 (off) or >= k ({k}), "
@@ -266,10 +271,12 @@ class NearestNeighborTransform(Transform):
         self.k_mode = k_mode
         self.backend = backend
         self.index_device = torch.device(device) if device is not None else torch.device("cpu")
+        if chunk_size is None:
+            chunk_size = 131072 if self.index_device.type == "cuda" else 8192
         self.chunk_size = int(chunk_size)
-        self.candidates = int(candidates)
         self.state_candidates = int(state_candidates)
         self.kdtree_workers = int(kdtree_workers)
+        self.torch_threads = int(torch_threads) if torch_threads > 0 else _cpu_count()
         self.observation_key = observation_key
         self.action_key = action_key
         self.index_key = index_key
@@ -280,7 +287,7 @@ class NearestNeighborTransform(Transform):
         self.tensor_keys = self._AcceptedKeys()
         self._source: Callable[[], Storage | TensorDictBase | None] | None = None
         self._stale = True
-        self._index: _KDTreeIndex | _TorchIndex | None = None
+        self._index: _KDTreeIndex | _TorchIndex | _AdaptiveIndex | None = None
         self._shortcut: _StateCandidates | None = None
         self._observations: torch.Tensor | None = None
         self._actions: torch.Tensor | None = None
@@ -379,11 +386,16 @@ class NearestNeighborTransform(Transform):
         keys = self.make_keys(observation, action)
         self._observations = observation.to(self.index_device)
         self._actions = action.to(self.index_device)
-        if self.resolved_backend() == "kdtree":
+        backend = self.resolved_backend()
+        if backend == "kdtree":
             self._index = _KDTreeIndex(keys, self.kdtree_workers)
-        else:
+        elif backend == "torch":
             self._index = _TorchIndex(
-                keys.to(self.index_device), self.chunk_size, self.candidates
+                keys.to(self.index_device), self.chunk_size, self.torch_threads
+            )
+        else:
+            self._index = _AdaptiveIndex(
+                keys, self.kdtree_workers, self.chunk_size, self.torch_threads
             )
         self._shortcut = (
             _StateCandidates(keys.to(self.index_device), observation.shape[-1], self.state_candidates)
@@ -393,9 +405,10 @@ class NearestNeighborTransform(Transform):
         self._stale = False
 
     def resolved_backend(self) -> str:
-        """The backend ``"auto"`` stands for on this index's device."""
+        """The backend ``"auto"`` stands for on this index's device: ``"torch"`` on
+        CUDA, ``"adaptive"`` (tree or scan, per search) on the CPU."""
         if self.backend == "auto":
-            return "torch" if self.index_device.type == "cuda" else "kdtree"
+            return "torch" if self.index_device.type == "cuda" else "adaptive"
         return self.backend
 
     def __len__(self) -> int:
@@ -579,6 +592,10 @@ class NearestNeighborTransform(Transform):
         )
 
 
+def _cpu_count() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
 class _StateCandidates:
     r"""Per-row lists of the nearest dataset states, and the bound that certifies them.
 
@@ -625,9 +642,9 @@ class _StateCandidates:
     def search(self, queries: torch.Tensor, rows: torch.Tensor, k: int, backend):
         """The ``k`` nearest keys of each query, through the lists where certified.
 
-        The others go to ``backend`` (the transform's index); a kd-tree is told that
-        their ``k``-th neighbour is no farther than their ``k``-th listed key (any ``k``
-        dataset keys bound it), which prunes its search.
+        The others go to ``backend`` (the transform's index), told that their
+        ``k``-th neighbour is no farther than their ``k``-th listed key (any ``k``
+        dataset keys bound it), which prunes a kd-tree's search.
         """
         own_state = self.keys[rows, : self.obs_dim]
         # radius 0: the row's state repeats more than K times, nothing can be certified.
@@ -646,10 +663,7 @@ class _StateCandidates:
         if bool(certified.all()):
             return distance, index
         missing = (~certified).nonzero().squeeze(-1)
-        if isinstance(backend, _KDTreeIndex):
-            full_d, full_i = backend.search_within(queries[missing], k, distance[missing, -1])
-        else:
-            full_d, full_i = backend.search(queries[missing], k)
+        full_d, full_i = backend.search(queries[missing], k, distance[missing, -1])
         distance[missing] = full_d.to(distance)
         index[missing] = full_i.to(index)
         return distance, index
@@ -658,27 +672,26 @@ class _StateCandidates:
 class _KDTreeIndex:
     """scipy cKDTree over float64 keys."""
 
+    # Queries searched per call under a bound: sorted by bound, so that each call's
+    # bound (its largest) is tight for most of its queries.
+    _GROUP = 64
+
     def __init__(self, keys: torch.Tensor, workers: int) -> None:
         from scipy.spatial import cKDTree
 
         self.tree = cKDTree(keys.cpu().numpy())
         self.workers = workers
 
-    def search(self, keys: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
-        distance, index = self.tree.query(
-            keys.cpu().numpy(), k=list(range(1, k + 1)), workers=self.workers
-        )
-        return torch.from_numpy(distance), torch.from_numpy(index.astype(np.int64))
-
-    # Queries searched per call of search_within: sorted by bound, so that each call's
-    # bound (its largest) is tight for most of its queries.
-    _GROUP = 64
-
-    def search_within(
-        self, keys: torch.Tensor, k: int, bound: torch.Tensor
+    def search(
+        self, keys: torch.Tensor, k: int, bound: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """:meth:`search`, for queries whose ``k``-th neighbour is known to lie within ``bound``."""
-        keys_np, bound_np = keys.cpu().numpy(), bound.cpu().numpy()
+        """The ``k`` nearest keys; ``bound``: a known upper bound on each ``k``-th distance."""
+        keys_np = keys.cpu().numpy()
+        ks = list(range(1, k + 1))
+        if bound is None:
+            distance, index = self.tree.query(keys_np, k=ks, workers=self.workers)
+            return torch.from_numpy(distance), torch.from_numpy(index.astype(np.int64))
+        bound_np = bound.cpu().numpy()
         distance = np.empty((keys_np.shape[0], k))
         index = np.empty((keys_np.shape[0], k), dtype=np.int64)
         order = np.argsort(bound_np)
@@ -686,91 +699,186 @@ class _KDTreeIndex:
             group = order[start : start + self._GROUP]
             # Widened: the tree's own float64 distances may round past the bound.
             limit = float(bound_np[group].max()) * (1 + 1e-9) + 1e-300
-            d, i = self.tree.query(
-                keys_np[group], k=list(range(1, k + 1)), workers=self.workers,
-                distance_upper_bound=limit,
+            distance[group], index[group] = self.tree.query(
+                keys_np[group], k=ks, workers=self.workers, distance_upper_bound=limit
             )
-            distance[group], index[group] = d, i
         lost = (index >= self.tree.n).any(-1)
         if lost.any():
-            d, i = self.tree.query(keys_np[lost], k=list(range(1, k + 1)), workers=self.workers)
-            distance[lost], index[lost] = d, i
+            distance[lost], index[lost] = self.tree.query(keys_np[lost], k=ks, workers=self.workers)
         return torch.from_numpy(distance), torch.from_numpy(index)
 
 
-class _TorchIndex:
-    r"""Chunked brute force: float32 GEMM, float64 re-score, certified exact.
+class _AdaptiveIndex:
+    """On the CPU: the kd-tree or the brute-force scan, whichever costs less per query.
 
-    For a key :math:`x` and query :math:`q` the float32 value of
-    :math:`\|q\|^2 - 2 q^\top x + \|x\|^2` differs from the exact squared distance by
-    at most about :math:`(M + 4) u (\|q\| + \|x\|)^2` (:math:`u = 2^{-24}`), the
-    rounding of the keys to float32 included. A query is exact when its ``k``-th
-    float64 distance among the candidates is below every excluded key's float32
-    distance minus that bound; otherwise it is recomputed in float64.
+    Both are exact; they differ in cost by orders of magnitude depending on how far the
+    queries lie from the data (the tree prunes near it, the scan costs the same
+    everywhere). Each call goes to the one whose running mean cost per query, measured
+    on past calls, is lower. While the scan is chosen, the tree still answers the first
+    ``_PROBE`` queries of each call, so that a policy returning near the data is seen.
     """
 
-    def __init__(self, keys: torch.Tensor, chunk_size: int, candidates: int) -> None:
+    _PROBE = 4
+    # Weight of the past in the running mean cost. The scan's cost is measured at build
+    # time on a batch of ``_CALIBRATION`` dataset keys, and again by every call that
+    # uses it; the tree's by every call.
+    _DECAY = 0.8
+    _CALIBRATION = 256
+
+    def __init__(self, keys: torch.Tensor, workers: int, chunk_size: int, threads: int) -> None:
+        self.tree = _KDTreeIndex(keys, workers)
+        self.scan = _TorchIndex(keys, chunk_size, threads)
+        self.tree_cost = 0.0
+        self.scan_cost = 0.0
+        calibration = keys[: self._CALIBRATION]
+        self.scan.search(calibration, 1)  # untimed: the first call pays for allocation
+        self._scan(calibration, 1)
+
+    def search(
+        self, keys: torch.Tensor, k: int, bound: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        count = keys.shape[0]
+        # The scan costs about the same for any batch up to 32 queries (padding).
+        if count <= self._PROBE or self.tree_cost * count <= self.scan_cost * max(count, 32):
+            return self._tree(keys, k, bound)
+        head = self._tree(keys[: self._PROBE], k, None if bound is None else bound[: self._PROBE])
+        tail = self._scan(keys[self._PROBE :], k)
+        return torch.cat([head[0], tail[0]]), torch.cat([head[1], tail[1]])
+
+    def _tree(self, keys, k, bound):
+        start = time.perf_counter()
+        result = self.tree.search(keys, k, bound)
+        self.tree_cost = self._mean(self.tree_cost, (time.perf_counter() - start) / keys.shape[0])
+        return result
+
+    def _scan(self, keys, k):
+        start = time.perf_counter()
+        result = self.scan.search(keys, k)
+        cost = (time.perf_counter() - start) / max(keys.shape[0], 32)
+        self.scan_cost = self._mean(self.scan_cost, cost)
+        return result
+
+    def _mean(self, past: float, cost: float) -> float:
+        return cost if past == 0.0 else self._DECAY * past + (1 - self._DECAY) * cost
+
+
+class _TorchIndex:
+    r"""Chunked brute force: float32 GEMM, block minima, float64 re-score; exact.
+
+    For a key :math:`x` and query :math:`q`, the float32 value :math:`f(x)` of
+    :math:`\|x\|^2 - 2 q^\top x` differs from the exact
+    :math:`g(x) = \|q - x\|^2 - \|q\|^2` by at most
+    :math:`E_q = (M + 4) u (\|q\| + \max_j \|x_j\|)^2` (:math:`u = 2^{-24}`), the
+    rounding of the keys to float32 included. The keys are cut into blocks of
+    ``_BLOCK`` rows, and only each block's minimum of :math:`f` is kept. If :math:`U`
+    is the ``k``-th smallest block minimum, ``k`` keys have :math:`g \le U + E_q`. So
+    every key among the exact ``k`` nearest, ties included, has
+    :math:`f \le U + 2 E_q`, and lies in a block whose minimum is that small. Those
+    blocks are re-scored in float64: no key is ruled out on float32 alone, and ties
+    go to the lowest row.
+    """
+
+    # Rows per block: the scan keeps 1/_BLOCK of the distance matrix, and each query
+    # re-scores a few blocks in float64.
+    _BLOCK = 64
+    # Float64 distances computed at once while re-scoring (bounds memory when a query
+    # has many keys at its nearest distance, e.g. duplicated transitions).
+    _RESCORE = 2**22
+
+    def __init__(self, keys: torch.Tensor, chunk_size: int, threads: int) -> None:
         self.keys64 = keys
         self.keys32 = keys.to(torch.float32)
         self.sq_norms32 = self.keys32.pow(2).sum(-1)
         self.max_norm = keys.norm(dim=-1).max()
-        self.chunk_size = chunk_size
-        self.candidates = min(candidates, keys.shape[0])
+        # Whole blocks per chunk, so that no block straddles two matrix products.
+        self.chunk_size = max(self._BLOCK, chunk_size // self._BLOCK * self._BLOCK)
+        self.threads = threads if keys.device.type == "cpu" else None
 
-    def search(self, queries: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def search(
+        self, queries: torch.Tensor, k: int, bound: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ``k`` nearest keys; ``bound`` is accepted for the common interface but
+        unused, since the scan costs the same however near the answer is."""
+        if self.threads is None:
+            return self._search(queries, k)
+        caller_threads = torch.get_num_threads()
+        torch.set_num_threads(self.threads)
+        try:
+            return self._search(queries, k)
+        finally:
+            torch.set_num_threads(caller_threads)
+
+    def _search(self, queries: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        minima = self._block_minima(queries)
+        if minima.shape[0] > k:
+            kth = minima.amin(0) if k == 1 else minima.topk(k, 0, largest=False).values[-1]
+        else:
+            kth = torch.full_like(minima[0], float("inf"))
+        width = queries.shape[-1]
+        error = (width + 4) * _F32_UNIT * (queries.norm(dim=-1) + self.max_norm).pow(2)
+        limit = kth.to(torch.float64) + 2 * error
+        # Rounded up to float32, so that the float32 comparison keeps every block <= limit.
+        limit32 = (limit + limit.abs() * 1e-6 + 1e-30).to(torch.float32)
+        blocks, owners = (minima <= limit32).nonzero(as_tuple=True)
+        return self._rescore(queries, blocks, owners, k)
+
+    def _block_minima(self, queries: torch.Tensor) -> torch.Tensor:
+        """``(blocks, queries)`` float32 minima of :math:`f` over each block of keys."""
+        n, block, batch = self.keys32.shape[0], self._BLOCK, queries.shape[0]
         queries32 = queries.to(torch.float32)
-        q_sq = queries32.pow(2).sum(-1, keepdim=True)
-        best_d: torch.Tensor | None = None
-        best_i: torch.Tensor | None = None
-        n = self.keys32.shape[0]
+        # Padded to a multiple of 32 queries: measured 250 ms at 256 queries against
+        # 313 ms at 250 (N = 1M, M = 23, one CPU thread), from row alignment.
+        queries32 = torch.cat([queries32, queries32[:1].expand(-batch % 32, -1)])
+        minima = torch.empty(-(-n // block), queries32.shape[0], device=queries.device)
         for start in range(0, n, self.chunk_size):
             stop = min(start + self.chunk_size, n)
-            d32 = torch.addmm(
-                self.sq_norms32[start:stop].unsqueeze(0) + q_sq,
-                queries32,
-                self.keys32[start:stop].T,
+            # (keys, queries) layout: a block is a contiguous slab of rows to reduce.
+            f = torch.addmm(
+                self.sq_norms32[start:stop].unsqueeze(1),
+                self.keys32[start:stop],
+                queries32.T,
                 alpha=-2.0,
             )
-            c = min(self.candidates, stop - start)
-            d, i = d32.topk(c, dim=-1, largest=False)
-            i = i + start
-            if best_d is not None:
-                d, i = torch.cat([best_d, d], -1), torch.cat([best_i, i], -1)
-                d, pos = d.topk(min(self.candidates, d.shape[-1]), dim=-1, largest=False)
-                i = i.gather(-1, pos)
-            best_d, best_i = d, i
-        exact_sq = (queries.unsqueeze(1) - self.keys64[best_i]).pow(2).sum(-1)
-        exact_sq, order = exact_sq.sort(dim=-1, stable=True)
-        best_i = best_i.gather(-1, order)
-        if best_i.shape[-1] < n:
-            # Every excluded key has a float32 distance >= the largest kept one.
-            threshold = best_d[:, -1].to(torch.float64)
-            width = queries.shape[-1]
-            bound = (width + 4) * _F32_UNIT * (queries.norm(dim=-1) + self.max_norm).pow(2)
-            uncertain = exact_sq[:, k - 1] >= threshold - 2 * bound
-            if uncertain.any():
-                rows = uncertain.nonzero().squeeze(-1)
-                full_d, full_i = self._float64_search(queries[rows], k)
-                exact_sq = exact_sq[:, :k].clone()
-                best_i = best_i[:, :k].clone()
-                exact_sq[rows] = full_d
-                best_i[rows] = full_i
-        return exact_sq[:, :k].sqrt(), best_i[:, :k]
+            whole, first = (stop - start) // block, start // block
+            if whole:
+                torch.amin(
+                    f[: whole * block].view(whole, block, f.shape[1]), 1,
+                    out=minima[first : first + whole],
+                )
+            if whole * block < stop - start:
+                minima[-1] = f[whole * block :].amin(0)
+        return minima[:, :batch]
 
-    def _float64_search(
-        self, queries: torch.Tensor, k: int
+    def _rescore(
+        self, queries: torch.Tensor, blocks: torch.Tensor, owners: torch.Tensor, k: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        best_d: torch.Tensor | None = None
-        best_i: torch.Tensor | None = None
+        """The ``k`` nearest of each query among the keys of its ``(block, owner)`` pairs.
+
+        Pairs come in increasing block order; a running top-``k`` per query is merged
+        with each slice of pairs by two stable sorts (distance, then query), so equal
+        distances keep increasing rows.
+        """
         n, width = self.keys64.shape
-        # The exact differences need rows * queries * width float64 scratch: cap it.
-        rows_per_chunk = max(1, 2**24 // (queries.shape[0] * width))
-        for start in range(0, n, rows_per_chunk):
-            stop = min(start + rows_per_chunk, n)
-            d = (queries.unsqueeze(1) - self.keys64[start:stop].unsqueeze(0)).pow(2).sum(-1)
-            i = torch.arange(start, stop, device=d.device).expand_as(d)
-            if best_d is not None:
-                d, i = torch.cat([best_d, d], -1), torch.cat([best_i, i], -1)
-            d, pos = d.sort(dim=-1, stable=True)
-            best_d, best_i = d[:, :k], i.gather(-1, pos[:, :k])
-        return best_d, best_i
+        batch, device = queries.shape[0], queries.device
+        offsets = torch.arange(self._BLOCK, device=device)
+        best_d = torch.full((batch, k), float("inf"), dtype=torch.float64, device=device)
+        best_i = torch.zeros((batch, k), dtype=torch.long, device=device)
+        best_o = torch.arange(batch, device=device).repeat_interleave(k)
+        step = max(1, self._RESCORE // (self._BLOCK * width))
+        for start in range(0, blocks.shape[0], step):
+            rows = blocks[start : start + step].unsqueeze(1) * self._BLOCK + offsets
+            owner = owners[start : start + step]
+            valid = rows < n  # the last block may be short
+            rows = rows.clamp(max=n - 1)
+            d = (queries[owner].unsqueeze(1) - self.keys64[rows]).pow(2).sum(-1)
+            d = d.masked_fill(~valid, float("inf"))
+            dist = torch.cat([best_d.view(-1), d.view(-1)])
+            index = torch.cat([best_i.view(-1), rows.view(-1)])
+            owner = torch.cat([best_o, owner.repeat_interleave(self._BLOCK)])
+            order = dist.argsort(stable=True)
+            order = order[owner[order].argsort(stable=True)]
+            counts = torch.bincount(owner, minlength=batch)
+            first = counts.cumsum(0) - counts
+            pick = order[(first.unsqueeze(1) + torch.arange(k, device=device)).view(-1)]
+            best_d, best_i = dist[pick].view(batch, k), index[pick].view(batch, k)
+        return best_d.sqrt(), best_i

@@ -100,7 +100,8 @@ def make_prdc_loss(
     k_mode: str = "kth",
     backend: str = "auto",
     kdtree_workers: int = 1,
-    chunk_size: int = 131072,
+    torch_threads: int = 1,
+    chunk_size: int | None = None,
     state_candidates: int = 16,
     policy_noise: float = 0.2,
     noise_clip: float = 0.5,
@@ -112,7 +113,8 @@ def make_prdc_loss(
     storage_device = replay_buffer.storage.device
     neighbors = NearestNeighborTransform(
         beta=beta, normalizer=normalizer, k=k, k_mode=k_mode, backend=backend,
-        device=storage_device, kdtree_workers=kdtree_workers, chunk_size=chunk_size,
+        device=storage_device, kdtree_workers=kdtree_workers,
+        torch_threads=torch_threads, chunk_size=chunk_size,
         state_candidates=state_candidates,
     ).attach(replay_buffer)
     loss = PRDCLoss(

@@ -68,14 +68,13 @@ def transitions(observation, action, seed=0, obs_key="observation", act_key="act
 
 
 def count_backend_queries(transform):
-    """Counts the queries that reach the kd-tree (in full or within a bound)."""
+    """Counts the queries that reach the transform's index (in full or within a bound)."""
     calls = []
-    for name in ("search", "search_within"):
-        method = getattr(transform._index, name)
+    search = transform._index.search
 
-        def counting(queries, *args, method=method):
-            calls.append(queries.shape[0])
-            return method(queries, *args)
+    def counting(queries, *args):
+        calls.append(queries.shape[0])
+        return search(queries, *args)
 
-        setattr(transform._index, name, counting)
+    transform._index.search = counting
     return calls

@@ -9,6 +9,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorStorage
 from torchrl.envs import ObservationNorm
 
 from prdc_torchrl import NearestNeighborTransform, dataset_normalizer
+from prdc_torchrl.neighbors import _AdaptiveIndex, _TorchIndex
 
 
 def oracle(transform, observation, action, data_obs, data_act):
@@ -36,7 +37,7 @@ def as_td(obs, act):
     return TensorDict(observation=obs, action=act, batch_size=[obs.shape[0]])
 
 
-@pytest.mark.parametrize("backend", ["kdtree", "torch"])
+@pytest.mark.parametrize("backend", ["kdtree", "torch", "auto"])
 @pytest.mark.parametrize("make_data", [random_data, trajectory_data])
 @pytest.mark.parametrize("k", [1, 2, 4])
 @pytest.mark.parametrize("k_mode", ["kth", "mean"])
@@ -45,7 +46,7 @@ def test_backend_returns_same_neighbour_as_float64_oracle(backend, make_data, k,
     # chunk_size 97 puts chunk boundaries all over the data.
     transform = NearestNeighborTransform(
         beta=2.0, normalizer=dataset_normalizer(obs), k=k, k_mode=k_mode,
-        backend=backend, chunk_size=97, candidates=8,
+        backend=backend, chunk_size=97,
     ).build(as_td(obs, act))
     q_obs = obs[::7] + 0.3 * torch.randn_like(obs[::7])
     q_act = torch.rand(q_obs.shape[0], 3) * 2 - 1
@@ -63,19 +64,34 @@ def test_backend_returns_same_neighbour_as_float64_oracle(backend, make_data, k,
     assert torch.equal(out["observation"], obs[out["index"]])
 
 
-def test_torch_backend_falls_back_to_float64_when_candidates_are_not_enough():
-    # 40 keys at float32-indistinguishable distances ~1 from a far query; the true
-    # nearest is the last one. 4 float32 candidates cannot contain it for sure, so only
-    # the certified fallback finds it.
+def test_torch_backend_rescores_every_block_float32_cannot_rule_out():
+    # 40 keys at float32-indistinguishable distances ~1 from a far query, one per block
+    # of 64 rows, spread over chunks; the true nearest is the last of them. Keeping one
+    # block, or one chunk's best, on float32 values would miss it.
     far = torch.full((1, 3), 300.0, dtype=torch.float64)
-    offsets = torch.zeros(40, 3, dtype=torch.float64)
-    offsets[:, 0] = 1.0 - torch.arange(40, dtype=torch.float64) * 1e-10
-    obs = torch.cat([far + offsets, far + 50 + torch.randn(300, 3, dtype=torch.float64)])
+    obs = far + 50 + torch.randn(40 * 64, 3, dtype=torch.float64)
+    obs[::64] = far
+    obs[::64, 0] += 1.0 - torch.arange(40, dtype=torch.float64) * 1e-10
     act = torch.zeros(obs.shape[0], 1, dtype=torch.float64)
-    transform = NearestNeighborTransform(beta=1.0, backend="torch", candidates=4, chunk_size=64)
+    transform = NearestNeighborTransform(beta=1.0, backend="torch", chunk_size=256)
     transform.build(as_td(obs, act))
     out = transform.query(far, torch.zeros(1, 1, dtype=torch.float64))
-    assert out["index"].tolist() == [39]
+    assert out["index"].tolist() == [39 * 64]
+
+
+@pytest.mark.parametrize("rescore", [2**22, 64])
+def test_torch_backend_breaks_exact_ties_by_lowest_row(rescore, monkeypatch):
+    # 300 copies of the nearest key over 5 blocks; rescore=64 re-scores one block at a
+    # time, so the running top-k is merged across slices.
+    monkeypatch.setattr(_TorchIndex, "_RESCORE", rescore)
+    obs = 5 + torch.rand(1000, 2, dtype=torch.float64)
+    copies = torch.randperm(1000)[:300].sort().values
+    obs[copies] = 0.5
+    act = torch.zeros(1000, 1, dtype=torch.float64)
+    transform = NearestNeighborTransform(beta=1.0, backend="torch", k=3, chunk_size=128)
+    transform.build(as_td(obs, act))
+    out = transform.query(torch.zeros(1, 2, dtype=torch.float64), torch.zeros(1, 1, dtype=torch.float64))
+    assert out["index"].tolist() == [copies[2].item()]
 
 
 def test_torch_backend_resolves_planted_near_tie_that_float32_argmin_gets_wrong():
@@ -103,6 +119,64 @@ def test_kdtree_and_torch_agree_on_trajectory_data():
     a, b = kd.query(obs[::10], q_act), bf.query(obs[::10], q_act)
     assert torch.equal(a["index"], b["index"])
     torch.testing.assert_close(a["distance"], b["distance"])
+
+
+def adaptive_transform(monkeypatch, tree_cost, scan_cost):
+    """An "auto" CPU index whose measured costs per query are fixed by hand."""
+    obs, act = trajectory_data(2000, 5, 3, seed=3)
+    transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
+    transform.build(as_td(obs, act))
+    index = transform._index
+    assert isinstance(index, _AdaptiveIndex)
+    monkeypatch.setattr(index, "_mean", lambda past, cost: past)
+    index.tree_cost, index.scan_cost = tree_cost, scan_cost
+    used = {"tree": [], "scan": []}
+    for part in ("tree", "scan"):
+        search = getattr(index, part).search
+
+        def counting(queries, *args, search=search, part=part):
+            used[part].append(queries.shape[0])
+            return search(queries, *args)
+
+        monkeypatch.setattr(getattr(index, part), "search", counting)
+    return transform, obs, act, used
+
+
+def test_auto_cpu_index_sends_far_queries_to_the_scan_once_the_tree_costs_more(monkeypatch):
+    transform, obs, act, used = adaptive_transform(monkeypatch, tree_cost=2e-3, scan_cost=1e-3)
+    q_act = torch.rand(64, 3) * 2 - 1
+    out = transform.query(obs[:64], q_act)
+    # The tree still answers 4 probe queries, to notice when it becomes cheaper again.
+    assert used == {"tree": [4], "scan": [60]}
+    dist, idx = oracle(transform, obs[:64], q_act, obs, act)
+    assert torch.equal(out["index"], idx[:, 0])
+
+
+def test_auto_cpu_index_keeps_the_tree_while_it_costs_less(monkeypatch):
+    transform, obs, act, used = adaptive_transform(monkeypatch, tree_cost=1e-5, scan_cost=1e-3)
+    transform.query(obs[:64], act[:64])
+    assert used == {"tree": [64], "scan": []}
+
+
+def test_auto_cpu_index_measures_both_costs():
+    obs, act = trajectory_data(2000, 5, 3, seed=3)
+    transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
+    transform.build(as_td(obs, act))
+    assert transform._index.scan_cost > 0  # calibrated at build time
+    assert transform._index.tree_cost == 0
+    transform.query(obs[:64], act[:64])
+    assert transform._index.tree_cost > 0
+
+
+def test_torch_backend_restores_the_callers_thread_count():
+    obs, act = trajectory_data(500, 5, 3, seed=3)
+    transform = NearestNeighborTransform(beta=2.0, backend="torch", torch_threads=2)
+    transform.build(as_td(obs, act))
+    seen = []
+    block_minima = transform._index._block_minima
+    transform._index._block_minima = lambda q: (seen.append(torch.get_num_threads()), block_minima(q))[1]
+    transform.query(obs[:8], act[:8])
+    assert seen == [2] and torch.get_num_threads() == 1
 
 
 def test_query_before_build_raises_naming_the_transform():
@@ -312,12 +386,12 @@ def test_kdtree_search_within_a_bound_too_small_still_finds_the_neighbours():
     transform = NearestNeighborTransform(beta=2.0, backend="kdtree", k=2).build(as_td(obs, act))
     keys = transform.make_keys(obs[:20] + 0.1, act[:20])
     expected = transform._index.search(keys, 2)
-    got = transform._index.search_within(keys, 2, torch.zeros(20, dtype=torch.float64))
+    got = transform._index.search(keys, 2, torch.zeros(20, dtype=torch.float64))
     assert torch.equal(got[1], expected[1]) and torch.equal(got[0], expected[0])
 
 
 def test_state_candidate_lists_built_in_blocks_equal_one_pass(monkeypatch):
-    from prdc_torchrl.neighbors import _StateCandidates
+    from prdc_torchrl.neighbors import _TorchIndex, _StateCandidates
 
     obs, act = trajectory_data(300, 3, 1, seed=7)
     _, one_pass = shortcut_pair(obs, act, 8)
