@@ -95,7 +95,7 @@ class PRDCLossConfig(LossConfig):
     kdtree_workers: int = 1
     # Threads of the brute-force scan on the CPU; -1 for all cores.
     torch_threads: int = 1
-    # None: 8192 keys per matrix product on the CPU, 131072 on CUDA.
+    # None: 2048 keys per matrix product on the CPU, 131072 on CUDA.
     chunk_size: Optional[int] = None
     # Lists of each row's 16 nearest dataset states let most searches skip the tree,
     # exactly (NearestNeighborTransform). N=1M, M=23, idle (benchmarks/query_backends.py):

@@ -116,13 +116,16 @@ class NearestNeighborTransform(Transform):
       only each block of 64 keys' minimum is kept. The blocks that a float32 error
       bound cannot rule out are then re-scored in float64, so ties go to the lowest
       row. Each query costs :math:`O(N M)` wherever it lies. Memory is ``12 N M``
-      bytes for the keys, plus ``4 B * chunk_size`` bytes of scratch.
+      bytes for the keys, plus ``4 B N / 64`` bytes of block minima.
     - ``"auto"``: ``"torch"`` on CUDA. On the CPU, both the kd-tree and the scan are
-      built, and each search goes to the one that has cost less per query over the
-      recent searches (measured wall time). Near the data that is the tree; far from
-      it, the scan (N = 1M, M = 23, one thread: about 250 against 400 ms per 256
-      queries). Both answers are exact, so the choice changes the cost, not the
-      neighbour, except between keys at exactly equal distances.
+      built, the scan's keys in the tree's leaf order, with each chunk's bounding box.
+      A search given an upper bound on each query's distance (the state candidates
+      below give one) skips the chunks whose box is farther. Each search goes to the
+      tree or to the scan, whichever has cost less per query over the recent
+      searches (measured wall time). Near the data that is the tree; far from it, the
+      scan (N = 1M, M = 23, one thread, 256 far queries with their bounds: 84 against
+      346 ms). Both are exact, so the choice changes the cost, not the neighbour,
+      except between keys at exactly equal distances.
 
     **State candidates** (``state_candidates=K > 0``) skip the search for queries whose
     state is a dataset state, the case of every PRDC actor update. Building the index
@@ -161,10 +164,11 @@ class NearestNeighborTransform(Transform):
             ``k`` nearest (the paper's appendix). Defaults to ``"kth"``.
         backend (str): ``"auto"``, ``"kdtree"`` or ``"torch"``. Defaults to ``"auto"``.
         device (torch.device, optional): where the index lives. Defaults to the CPU.
-        chunk_size (int, optional): keys per matrix product of the brute-force scan.
-            Defaults to ``8192`` on the CPU (about 250 ms per 256 queries at N = 1M,
-            M = 23 on one thread, against 750 at 32768, since the chunk's distances
-            stay in cache), and ``131072`` on CUDA, which is not measured.
+        chunk_size (int, optional): keys per matrix product of the brute-force scan,
+            and per box that ``"auto"`` can skip. Defaults to ``2048`` on the CPU
+            (measured at N = 1M, M = 23, one thread, 256 far queries: 84 ms skipping
+            boxes, against 121 at 1024 and 102 at 4096), and ``131072`` on CUDA, which is
+            not measured.
         state_candidates (int): rows listed per dataset row for the shortcut above,
             at least ``k``; ``0`` turns it off. Defaults to ``0``.
         kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores.
@@ -272,7 +276,7 @@ class NearestNeighborTransform(Transform):
         self.backend = backend
         self.index_device = torch.device(device) if device is not None else torch.device("cpu")
         if chunk_size is None:
-            chunk_size = 131072 if self.index_device.type == "cuda" else 8192
+            chunk_size = 131072 if self.index_device.type == "cuda" else 2048
         self.chunk_size = int(chunk_size)
         self.state_candidates = int(state_candidates)
         self.kdtree_workers = int(kdtree_workers)
@@ -727,7 +731,9 @@ class _AdaptiveIndex:
 
     def __init__(self, keys: torch.Tensor, workers: int, chunk_size: int, threads: int) -> None:
         self.tree = _KDTreeIndex(keys, workers)
-        self.scan = _TorchIndex(keys, chunk_size, threads)
+        # In the tree's leaf order, so that the scan can skip chunks far from a query.
+        leaf_order = torch.from_numpy(self.tree.tree.indices.astype(np.int64))
+        self.scan = _TorchIndex(keys, chunk_size, threads, leaf_order)
         self.tree_cost = 0.0
         self.scan_cost = 0.0
         calibration = keys[: self._CALIBRATION]
@@ -738,11 +744,12 @@ class _AdaptiveIndex:
         self, keys: torch.Tensor, k: int, bound: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         count = keys.shape[0]
-        # The scan costs about the same for any batch up to 32 queries (padding).
+        # A scan has a fixed cost per chunk: small batches are charged as 32 queries.
         if count <= self._PROBE or self.tree_cost * count <= self.scan_cost * max(count, 32):
             return self._tree(keys, k, bound)
-        head = self._tree(keys[: self._PROBE], k, None if bound is None else bound[: self._PROBE])
-        tail = self._scan(keys[self._PROBE :], k)
+        probe, rest = slice(None, self._PROBE), slice(self._PROBE, None)
+        head = self._tree(keys[probe], k, None if bound is None else bound[probe])
+        tail = self._scan(keys[rest], k, None if bound is None else bound[rest])
         return torch.cat([head[0], tail[0]]), torch.cat([head[1], tail[1]])
 
     def _tree(self, keys, k, bound):
@@ -751,9 +758,9 @@ class _AdaptiveIndex:
         self.tree_cost = self._mean(self.tree_cost, (time.perf_counter() - start) / keys.shape[0])
         return result
 
-    def _scan(self, keys, k):
+    def _scan(self, keys, k, bound=None):
         start = time.perf_counter()
-        result = self.scan.search(keys, k)
+        result = self.scan.search(keys, k, bound)
         cost = (time.perf_counter() - start) / max(keys.shape[0], 32)
         self.scan_cost = self._mean(self.scan_cost, cost)
         return result
@@ -763,19 +770,26 @@ class _AdaptiveIndex:
 
 
 class _TorchIndex:
-    r"""Chunked brute force: float32 GEMM, block minima, float64 re-score; exact.
+    r"""Chunked brute force: float32 products, block minima, float64 re-score; exact.
 
-    For a key :math:`x` and query :math:`q`, the float32 value :math:`f(x)` of
-    :math:`\|x\|^2 - 2 q^\top x` differs from the exact
+    Each key is stored in float32 as :math:`(x, \|x\|^2)` and each query as
+    :math:`(-2q, 1)`, so that one matrix product gives :math:`f(x)`, the float32 value
+    of :math:`\|x\|^2 - 2 q^\top x`. It differs from the exact
     :math:`g(x) = \|q - x\|^2 - \|q\|^2` by at most
-    :math:`E_q = (M + 4) u (\|q\| + \max_j \|x_j\|)^2` (:math:`u = 2^{-24}`), the
-    rounding of the keys to float32 included. The keys are cut into blocks of
-    ``_BLOCK`` rows, and only each block's minimum of :math:`f` is kept. If :math:`U`
-    is the ``k``-th smallest block minimum, ``k`` keys have :math:`g \le U + E_q`. So
-    every key among the exact ``k`` nearest, ties included, has
+    :math:`E_q = (2M + 4) u (\|q\| + \max_j \|x_j\|)^2` (:math:`u = 2^{-24}`; rounding
+    of the inputs, of :math:`\|x\|^2` and of an :math:`M + 1`-term dot product). The keys
+    are cut into blocks of ``_BLOCK`` rows, and only each block's minimum of :math:`f` is
+    kept. If :math:`U` is the ``k``-th smallest block minimum, ``k`` keys have
+    :math:`g \le U + E_q`. So every key among the exact ``k`` nearest, ties included, has
     :math:`f \le U + 2 E_q`, and lies in a block whose minimum is that small. Those
-    blocks are re-scored in float64: no key is ruled out on float32 alone, and ties
-    go to the lowest row.
+    blocks are re-scored in float64: no key is ruled out on float32 alone, and ties go
+    to the lowest row.
+
+    Given ``order``, a permutation that puts nearby keys next to each other (a kd-tree's
+    leaf order), the keys are stored in that order with each chunk's bounding box. A
+    search given ``bound`` (an upper bound on each query's ``k``-th distance) then skips
+    the chunks whose box lies farther than the bound from the query, which cannot hold
+    any of its ``k`` nearest.
     """
 
     # Rows per block: the scan keeps 1/_BLOCK of the distance matrix, and each query
@@ -784,98 +798,145 @@ class _TorchIndex:
     # Float64 distances computed at once while re-scoring (bounds memory when a query
     # has many keys at its nearest distance, e.g. duplicated transitions).
     _RESCORE = 2**22
+    # f of the rows that pad the last chunk: far above any real key's, and finite.
+    _PAD = 1e38
 
-    def __init__(self, keys: torch.Tensor, chunk_size: int, threads: int) -> None:
+    def __init__(
+        self,
+        keys: torch.Tensor,
+        chunk_size: int,
+        threads: int,
+        order: torch.Tensor | None = None,
+    ) -> None:
+        n, width = keys.shape
         self.keys64 = keys
-        self.keys32 = keys.to(torch.float32)
-        self.sq_norms32 = self.keys32.pow(2).sum(-1)
         self.max_norm = keys.norm(dim=-1).max()
         # Whole blocks per chunk, so that no block straddles two matrix products.
         self.chunk_size = max(self._BLOCK, chunk_size // self._BLOCK * self._BLOCK)
         self.threads = threads if keys.device.type == "cpu" else None
+        self.rows = order
+        stored = (keys if order is None else keys[order]).to(torch.float32)
+        chunks = -(-n // self.chunk_size)
+        padded = torch.zeros(chunks * self.chunk_size, width + 1, device=keys.device)
+        padded[:n, :width] = stored
+        padded[:n, width] = stored.pow(2).sum(-1)
+        padded[n:, width] = self._PAD
+        self.keys32 = padded.view(chunks, self.chunk_size, width + 1)
+        self.boxes = None
+        if order is not None:
+            ordered = keys[order]
+            low = torch.stack([c.amin(0) for c in ordered.split(self.chunk_size)])
+            high = torch.stack([c.amax(0) for c in ordered.split(self.chunk_size)])
+            # Rounded outwards to float32, so that the float32 boxes still contain the keys.
+            low32, high32 = low.to(torch.float32), high.to(torch.float32)
+            low32 = torch.where(low32.double() > low, low32.nextafter(low32 - 1), low32)
+            high32 = torch.where(high32.double() < high, high32.nextafter(high32 + 1), high32)
+            self.boxes = (low32, high32)
 
     def search(
         self, queries: torch.Tensor, k: int, bound: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The ``k`` nearest keys; ``bound`` is accepted for the common interface but
-        unused, since the scan costs the same however near the answer is."""
+        """The ``k`` nearest keys; ``bound``: a known upper bound on each ``k``-th
+        distance, used to skip chunks when the keys have a spatial order."""
         if self.threads is None:
-            return self._search(queries, k)
+            return self._search(queries, k, bound)
         caller_threads = torch.get_num_threads()
         torch.set_num_threads(self.threads)
         try:
-            return self._search(queries, k)
+            return self._search(queries, k, bound)
         finally:
             torch.set_num_threads(caller_threads)
 
-    def _search(self, queries: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
-        minima = self._block_minima(queries)
-        if minima.shape[0] > k:
-            kth = minima.amin(0) if k == 1 else minima.topk(k, 0, largest=False).values[-1]
+    def _search(self, queries, k, bound):
+        batch, width = queries.shape
+        augmented = torch.cat(
+            [-2 * queries.to(torch.float32), queries.new_ones(batch, 1, dtype=torch.float32)], -1
+        )
+        if bound is None or self.boxes is None:
+            owners, first_blocks, minima = self._scan_all(augmented)
         else:
-            kth = torch.full_like(minima[0], float("inf"))
-        width = queries.shape[-1]
-        error = (width + 4) * _F32_UNIT * (queries.norm(dim=-1) + self.max_norm).pow(2)
+            owners, first_blocks, minima = self._scan_near(augmented, queries, bound)
+        if k == 1:
+            kth = torch.full((batch,), float("inf"), device=queries.device)
+            kth = kth.scatter_reduce(0, owners, minima.amin(1), "amin")
+        else:
+            dense = torch.full(
+                (batch, self.keys32.shape[0] * self.keys32.shape[1] // self._BLOCK),
+                float("inf"), device=queries.device,
+            )
+            blocks = first_blocks.unsqueeze(1) + torch.arange(minima.shape[1], device=queries.device)
+            dense[owners.unsqueeze(1), blocks] = minima
+            kth = dense.topk(k, 1, largest=False).values[:, -1]
+        error = (2 * width + 4) * _F32_UNIT * (queries.norm(dim=-1) + self.max_norm).pow(2)
         limit = kth.to(torch.float64) + 2 * error
         # Rounded up to float32, so that the float32 comparison keeps every block <= limit.
         limit32 = (limit + limit.abs() * 1e-6 + 1e-30).to(torch.float32)
-        blocks, owners = (minima <= limit32).nonzero(as_tuple=True)
-        return self._rescore(queries, blocks, owners, k)
+        pair, block = (minima <= limit32[owners].unsqueeze(1)).nonzero(as_tuple=True)
+        return self._rescore(queries, first_blocks[pair] + block, owners[pair], k)
 
-    def _block_minima(self, queries: torch.Tensor) -> torch.Tensor:
-        """``(blocks, queries)`` float32 minima of :math:`f` over each block of keys."""
-        n, block, batch = self.keys32.shape[0], self._BLOCK, queries.shape[0]
-        queries32 = queries.to(torch.float32)
-        # Padded to a multiple of 32 queries: measured 250 ms at 256 queries against
-        # 313 ms at 250 (N = 1M, M = 23, one CPU thread), from row alignment.
-        queries32 = torch.cat([queries32, queries32[:1].expand(-batch % 32, -1)])
-        minima = torch.empty(-(-n // block), queries32.shape[0], device=queries.device)
-        for start in range(0, n, self.chunk_size):
-            stop = min(start + self.chunk_size, n)
-            # (keys, queries) layout: a block is a contiguous slab of rows to reduce.
-            f = torch.addmm(
-                self.sq_norms32[start:stop].unsqueeze(1),
-                self.keys32[start:stop],
-                queries32.T,
-                alpha=-2.0,
-            )
-            whole, first = (stop - start) // block, start // block
-            if whole:
-                torch.amin(
-                    f[: whole * block].view(whole, block, f.shape[1]), 1,
-                    out=minima[first : first + whole],
-                )
-            if whole * block < stop - start:
-                minima[-1] = f[whole * block :].amin(0)
-        return minima[:, :batch]
+    def _scan_all(self, augmented):
+        """Every chunk against every query: ``(owners, first blocks, minima)`` per pair."""
+        batch = augmented.shape[0]
+        chunks, size, _ = self.keys32.shape
+        per_chunk = size // self._BLOCK
+        minima = torch.empty(chunks, batch, per_chunk, device=augmented.device)
+        for chunk in range(chunks):
+            f = torch.mm(augmented, self.keys32[chunk].T)
+            torch.amin(f.view(batch, per_chunk, self._BLOCK), -1, out=minima[chunk])
+        owners = torch.arange(batch, device=augmented.device).repeat(chunks)
+        first_blocks = torch.arange(chunks, device=augmented.device).repeat_interleave(batch)
+        return owners, first_blocks * per_chunk, minima.view(chunks * batch, per_chunk)
+
+    def _scan_near(self, augmented, queries, bound):
+        """Only the chunks whose box lies within each query's ``bound``."""
+        low, high = self.boxes
+        q32 = queries.to(torch.float32)
+        gap = (low.unsqueeze(1) - q32).clamp(min=0) + (q32 - high.unsqueeze(1)).clamp(min=0)
+        # Slack for the float32 box distance (relative and absolute, far above its error).
+        slack = 1e-5 * (1 + queries.norm(dim=-1) + self.max_norm)
+        reach = (bound * (1 + 1e-5) + slack).to(torch.float32)
+        chunk_of, owners = (gap.pow(2).sum(-1) <= reach.pow(2)).nonzero(as_tuple=True)
+        counts = torch.bincount(chunk_of, minlength=self.keys32.shape[0]).tolist()
+        per_chunk = self.keys32.shape[1] // self._BLOCK
+        minima = torch.empty(owners.shape[0], per_chunk, device=augmented.device)
+        start = 0
+        for chunk, count in enumerate(counts):
+            if count:
+                f = torch.mm(augmented[owners[start : start + count]], self.keys32[chunk].T)
+                torch.amin(f.view(count, per_chunk, self._BLOCK), -1, out=minima[start : start + count])
+                start += count
+        return owners, chunk_of * per_chunk, minima
 
     def _rescore(
         self, queries: torch.Tensor, blocks: torch.Tensor, owners: torch.Tensor, k: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The ``k`` nearest of each query among the keys of its ``(block, owner)`` pairs.
 
-        Pairs come in increasing block order; a running top-``k`` per query is merged
-        with each slice of pairs by two stable sorts (distance, then query), so equal
-        distances keep increasing rows.
+        A running top-``k`` per query is merged with each slice of pairs by three
+        stable sorts (row, distance, query), so that equal distances go to the lowest
+        row.
         """
         n, width = self.keys64.shape
         batch, device = queries.shape[0], queries.device
         offsets = torch.arange(self._BLOCK, device=device)
         best_d = torch.full((batch, k), float("inf"), dtype=torch.float64, device=device)
-        best_i = torch.zeros((batch, k), dtype=torch.long, device=device)
+        best_i = torch.full((batch, k), n, dtype=torch.long, device=device)
         best_o = torch.arange(batch, device=device).repeat_interleave(k)
         step = max(1, self._RESCORE // (self._BLOCK * width))
         for start in range(0, blocks.shape[0], step):
-            rows = blocks[start : start + step].unsqueeze(1) * self._BLOCK + offsets
+            stored = blocks[start : start + step].unsqueeze(1) * self._BLOCK + offsets
             owner = owners[start : start + step]
-            valid = rows < n  # the last block may be short
-            rows = rows.clamp(max=n - 1)
+            valid = stored < n  # rows that pad the last chunk
+            stored = stored.clamp(max=n - 1)
+            rows = stored if self.rows is None else self.rows[stored]
             d = (queries[owner].unsqueeze(1) - self.keys64[rows]).pow(2).sum(-1)
             d = d.masked_fill(~valid, float("inf"))
+            rows = rows.masked_fill(~valid, n)
             dist = torch.cat([best_d.view(-1), d.view(-1)])
             index = torch.cat([best_i.view(-1), rows.view(-1)])
             owner = torch.cat([best_o, owner.repeat_interleave(self._BLOCK)])
-            order = dist.argsort(stable=True)
+            order = index.argsort(stable=True)
+            order = order[dist[order].argsort(stable=True)]
             order = order[owner[order].argsort(stable=True)]
             counts = torch.bincount(owner, minlength=batch)
             first = counts.cumsum(0) - counts

@@ -173,10 +173,43 @@ def test_torch_backend_restores_the_callers_thread_count():
     transform = NearestNeighborTransform(beta=2.0, backend="torch", torch_threads=2)
     transform.build(as_td(obs, act))
     seen = []
-    block_minima = transform._index._block_minima
-    transform._index._block_minima = lambda q: (seen.append(torch.get_num_threads()), block_minima(q))[1]
+    scan = transform._index._scan_all
+    transform._index._scan_all = lambda q: (seen.append(torch.get_num_threads()), scan(q))[1]
     transform.query(obs[:8], act[:8])
     assert seen == [2] and torch.get_num_threads() == 1
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_auto_scan_within_the_list_bound_skips_far_chunks_and_stays_exact(k, monkeypatch):
+    obs, act = trajectory_data(4000, 4, 2, seed=6)
+    transform = NearestNeighborTransform(
+        beta=2.0, normalizer=dataset_normalizer(obs), k=k, state_candidates=8, chunk_size=128
+    ).build(as_td(obs, act))
+    index = transform._index
+    index.tree_cost, index.scan_cost = 1.0, 1e-9  # every search but the probe to the scan
+    monkeypatch.setattr(index, "_mean", lambda past, cost: past)
+    scanned = []
+    scan_near = index.scan._scan_near
+    monkeypatch.setattr(index.scan, "_scan_near", lambda *a: scanned.append(scan_near(*a)) or scanned[-1])
+    rows = torch.arange(0, 4000, 13)
+    q_act = torch.rand(rows.shape[0], 2, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    got = transform.query(obs[rows], q_act, rows)
+    dist, idx = oracle(transform, obs[rows], q_act, obs, act)
+    unique = (dist[:, k] - dist[:, k - 1]) > 1e-9
+    assert torch.equal(got["index"][unique], idx[unique, k - 1])
+    owners = scanned[0][0]
+    chunks = index.scan.keys32.shape[0]
+    assert 0 < owners.shape[0] < chunks * owners.unique().shape[0] / 2  # most (chunk, query) pairs skipped
+
+
+def test_scan_boxes_contain_their_keys_after_rounding_to_float32():
+    obs = 0.1 + 1e-9 * torch.arange(300, dtype=torch.float64).unsqueeze(1).repeat(1, 3)
+    act = torch.zeros(300, 1, dtype=torch.float64)
+    keys = torch.cat([obs, act], -1)
+    scan = _TorchIndex(keys, 64, 1, torch.arange(300))
+    low, high = scan.boxes
+    for chunk, part in enumerate(keys.split(64)):
+        assert (low[chunk].double() <= part.amin(0)).all() and (high[chunk].double() >= part.amax(0)).all()
 
 
 def test_query_before_build_raises_naming_the_transform():
