@@ -128,7 +128,7 @@ def build(
     data: TensorDict,
     algo: str,
     *,
-    backend: str = "kdtree",
+    backend: str = "auto",
     overlap_search: bool = False,
     kdtree_workers: int = 1,
     torch_threads: int = 1,

@@ -124,15 +124,16 @@ def make_configs(data, normalizer):
     def auto_query(t, threads, with_rows):
         # One cost history per regime: in training the regime drifts over thousands of
         # steps, while this loop alternates regimes at every call.
-        costs = {}
-        calibrated = (t._index.tree_cost, t._index.scan_cost)
+        histories = {}
+        calibrated = (dict(t._index.cost), dict(t._index.age))
 
         def q(obs, act, rows, regime):
             index = t._index
             index.scan.threads = threads
-            index.tree_cost, index.scan_cost = costs.get(regime, calibrated)
+            cost, age = histories.get(regime, calibrated)
+            index.cost, index.age = dict(cost), dict(age)
             out = t.query(obs, act, rows if with_rows else None)
-            costs[regime] = (index.tree_cost, index.scan_cost)
+            histories[regime] = (index.cost, index.age)
             return out
 
         return q
@@ -236,8 +237,12 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int, state_candida
         parts.append(f"tree.data + tree.indices (+{tree.size} nodes)")
     if backend == "torch" or backend == "auto":
         scan = t._index if backend == "torch" else t._index.scan
-        held += scan.keys64.nbytes + scan.keys32.nbytes + scan.sq_norms32.nbytes
-        parts.append("keys64 + keys32 + sq_norms32")
+        held += scan.keys64.nbytes + scan.keys32.nbytes
+        parts.append("keys64 + keys32")
+        if scan.rows is not None:
+            # keys64 is the array the tree holds too (cKDTree does not copy it).
+            held += scan.rows.nbytes - scan.keys64.nbytes
+            parts.append("leaf order")
     if t._shortcut is not None:
         held += t._shortcut.lists.nbytes + t._shortcut.radius.nbytes
         parts.append("lists + radius")

@@ -148,7 +148,8 @@ def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regime
         ("torch", th, False, torch_regimes),
     ]
     arms = (td3, kd, auto, auto2, th)
-    for arm in arms:
+    td3.run(20)
+    for arm in arms[1:]:
         arm.set_regime("near")
         arm.run(20)
         arm.stepper.pop_metrics()

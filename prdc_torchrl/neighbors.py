@@ -716,17 +716,19 @@ class _AdaptiveIndex:
     """On the CPU: the kd-tree or the brute-force scan, whichever costs less per query.
 
     Both are exact; they differ in cost by orders of magnitude depending on how far the
-    queries lie from the data (the tree prunes near it, the scan costs the same
-    everywhere). Each call goes to the one whose running mean cost per query, measured
-    on past calls, is lower. While the scan is chosen, the tree still answers the first
-    ``_PROBE`` queries of each call, so that a policy returning near the data is seen.
+    queries lie from the data (the tree prunes near it; the scan costs about the same
+    everywhere, less within a bound). Each call goes to the one whose running mean cost
+    per query is lower. The other one is measured again on a whole call once its
+    estimate is ``_REFRESH`` times its cost ratio calls old, so that a change of regime
+    is seen while re-measuring wastes at most about 1/``_REFRESH`` of the search time.
+    (A few probe queries would be cheaper but misleading: a kd-tree call on 4 queries
+    cost about twice as much per query as one on 256, measured at N = 1M.)
     """
 
-    _PROBE = 4
-    # Weight of the past in the running mean cost. The scan's cost is measured at build
-    # time on a batch of ``_CALIBRATION`` dataset keys, and again by every call that
-    # uses it; the tree's by every call.
+    _REFRESH = 20
+    # Weight of the past in the running mean of the path in use.
     _DECAY = 0.8
+    # The scan's cost is first measured at build time on a batch of dataset keys.
     _CALIBRATION = 256
 
     def __init__(self, keys: torch.Tensor, workers: int, chunk_size: int, threads: int) -> None:
@@ -734,39 +736,33 @@ class _AdaptiveIndex:
         # In the tree's leaf order, so that the scan can skip chunks far from a query.
         leaf_order = torch.from_numpy(self.tree.tree.indices.astype(np.int64))
         self.scan = _TorchIndex(keys, chunk_size, threads, leaf_order)
-        self.tree_cost = 0.0
-        self.scan_cost = 0.0
+        self.cost = {"tree": 0.0, "scan": 0.0}
+        self.age = {"tree": 0, "scan": 0}
         calibration = keys[: self._CALIBRATION]
         self.scan.search(calibration, 1)  # untimed: the first call pays for allocation
-        self._scan(calibration, 1)
+        self._run("scan", calibration, 1, None, refresh=True)
 
     def search(
         self, keys: torch.Tensor, k: int, bound: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        count = keys.shape[0]
+        # An unmeasured tree (cost 0) is tried first.
+        best = "tree" if self.cost["tree"] <= self.cost["scan"] else "scan"
+        other = "scan" if best == "tree" else "tree"
+        ratio = self.cost[other] / max(self.cost[best], 1e-12)
+        if self.age[other] >= self._REFRESH * ratio:
+            return self._run(other, keys, k, bound, refresh=True)
+        return self._run(best, keys, k, bound, refresh=False)
+
+    def _run(self, path, keys, k, bound, refresh):
+        start = time.perf_counter()
+        result = getattr(self, path).search(keys, k, bound)
         # A scan has a fixed cost per chunk: small batches are charged as 32 queries.
-        if count <= self._PROBE or self.tree_cost * count <= self.scan_cost * max(count, 32):
-            return self._tree(keys, k, bound)
-        probe, rest = slice(None, self._PROBE), slice(self._PROBE, None)
-        head = self._tree(keys[probe], k, None if bound is None else bound[probe])
-        tail = self._scan(keys[rest], k, None if bound is None else bound[rest])
-        return torch.cat([head[0], tail[0]]), torch.cat([head[1], tail[1]])
-
-    def _tree(self, keys, k, bound):
-        start = time.perf_counter()
-        result = self.tree.search(keys, k, bound)
-        self.tree_cost = self._mean(self.tree_cost, (time.perf_counter() - start) / keys.shape[0])
+        count = keys.shape[0] if path == "tree" else max(keys.shape[0], 32)
+        cost = (time.perf_counter() - start) / max(count, 1)
+        past = self.cost[path]
+        self.cost[path] = cost if refresh or past == 0.0 else self._DECAY * past + (1 - self._DECAY) * cost
+        self.age = {name: 0 if name == path else age + 1 for name, age in self.age.items()}
         return result
-
-    def _scan(self, keys, k, bound=None):
-        start = time.perf_counter()
-        result = self.scan.search(keys, k, bound)
-        cost = (time.perf_counter() - start) / max(keys.shape[0], 32)
-        self.scan_cost = self._mean(self.scan_cost, cost)
-        return result
-
-    def _mean(self, past: float, cost: float) -> float:
-        return cost if past == 0.0 else self._DECAY * past + (1 - self._DECAY) * cost
 
 
 class _TorchIndex:

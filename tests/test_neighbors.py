@@ -122,14 +122,13 @@ def test_kdtree_and_torch_agree_on_trajectory_data():
 
 
 def adaptive_transform(monkeypatch, tree_cost, scan_cost):
-    """An "auto" CPU index whose measured costs per query are fixed by hand."""
+    """An "auto" CPU index whose measured costs per query are set by hand."""
     obs, act = trajectory_data(2000, 5, 3, seed=3)
     transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
     transform.build(as_td(obs, act))
     index = transform._index
     assert isinstance(index, _AdaptiveIndex)
-    monkeypatch.setattr(index, "_mean", lambda past, cost: past)
-    index.tree_cost, index.scan_cost = tree_cost, scan_cost
+    index.cost = {"tree": tree_cost, "scan": scan_cost}
     used = {"tree": [], "scan": []}
     for part in ("tree", "scan"):
         search = getattr(index, part).search
@@ -146,8 +145,7 @@ def test_auto_cpu_index_sends_far_queries_to_the_scan_once_the_tree_costs_more(m
     transform, obs, act, used = adaptive_transform(monkeypatch, tree_cost=2e-3, scan_cost=1e-3)
     q_act = torch.rand(64, 3) * 2 - 1
     out = transform.query(obs[:64], q_act)
-    # The tree still answers 4 probe queries, to notice when it becomes cheaper again.
-    assert used == {"tree": [4], "scan": [60]}
+    assert used == {"tree": [], "scan": [64]}
     dist, idx = oracle(transform, obs[:64], q_act, obs, act)
     assert torch.equal(out["index"], idx[:, 0])
 
@@ -158,14 +156,25 @@ def test_auto_cpu_index_keeps_the_tree_while_it_costs_less(monkeypatch):
     assert used == {"tree": [64], "scan": []}
 
 
+def test_auto_cpu_index_measures_the_other_path_again_after_refresh_times_its_ratio(monkeypatch):
+    # The scan is estimated twice as costly: it is tried again after 2 * _REFRESH calls,
+    # so that a change of regime is noticed.
+    transform, obs, act, used = adaptive_transform(monkeypatch, tree_cost=1e-5, scan_cost=2e-5)
+    monkeypatch.setattr(_AdaptiveIndex, "_DECAY", 1.0)  # keep the tree's estimate as set
+    calls = 2 * _AdaptiveIndex._REFRESH
+    for _ in range(calls + 1):
+        transform.query(obs[:64], act[:64])
+    assert len(used["tree"]) == calls and used["scan"] == [64]
+
+
 def test_auto_cpu_index_measures_both_costs():
     obs, act = trajectory_data(2000, 5, 3, seed=3)
     transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
     transform.build(as_td(obs, act))
-    assert transform._index.scan_cost > 0  # calibrated at build time
-    assert transform._index.tree_cost == 0
+    assert transform._index.cost["scan"] > 0  # calibrated at build time
+    assert transform._index.cost["tree"] == 0
     transform.query(obs[:64], act[:64])
-    assert transform._index.tree_cost > 0
+    assert transform._index.cost["tree"] > 0
 
 
 def test_torch_backend_restores_the_callers_thread_count():
@@ -186,8 +195,7 @@ def test_auto_scan_within_the_list_bound_skips_far_chunks_and_stays_exact(k, mon
         beta=2.0, normalizer=dataset_normalizer(obs), k=k, state_candidates=8, chunk_size=128
     ).build(as_td(obs, act))
     index = transform._index
-    index.tree_cost, index.scan_cost = 1.0, 1e-9  # every search but the probe to the scan
-    monkeypatch.setattr(index, "_mean", lambda past, cost: past)
+    index.cost = {"tree": 1.0, "scan": 1e-9}  # every search to the scan
     scanned = []
     scan_near = index.scan._scan_near
     monkeypatch.setattr(index.scan, "_scan_near", lambda *a: scanned.append(scan_near(*a)) or scanned[-1])
