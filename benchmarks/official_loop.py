@@ -18,7 +18,8 @@ checkpoint, no evaluation) over ``make_prdc_loss`` + ``make_td3_stepper`` with t
 library defaults (backend auto: on the CPU the kd-tree or the brute-force scan,
 whichever has cost less lately; ``kdtree_workers=1``, ``torch_threads=1``,
 ``state_candidates=16``, ``overlap_search=False``); a second arm with
-``torch_threads=2``, so that its scan uses both cores as the official search does.
+``kdtree_workers=torch_threads=-1``, so that its search may use both cores, as the
+official search does.
 
 Fairness: same data; both start from the same weights (ours are copied into the
 official networks; the state normalisation is the same function, applied in the
@@ -208,13 +209,14 @@ class OfficialPRDC:
 
 # ----------------------------------------------------------------- the arms
 class OursArm:
-    def __init__(self, name, data, normalizer, networks, torch_threads):
+    def __init__(self, name, data, normalizer, networks, search_threads):
         self.name = name
         self.threads = 1
         self.rb = make_replay_buffer(data)
         torch.manual_seed(0)  # the twin critics are drawn when the loss is built
         self.loss = make_prdc_loss(copy.deepcopy(networks), self.rb, normalizer,
-                                   alpha=ALPHA, beta=BETA, torch_threads=torch_threads)
+                                   alpha=ALPHA, beta=BETA, kdtree_workers=search_threads,
+                                   torch_threads=search_threads)
         self.stepper = make_td3_stepper(self.loss)
         self.trainer = make_trainer(self.loss, self.rb, self.stepper, total_steps=1,
                                     progress_bar=False, steps_per_batch=100,
@@ -251,9 +253,9 @@ def compare(label, data, segments, seg_steps, official_threads):
     torch.manual_seed(0)
     networks = make_networks(data["observation"].shape[-1], data["action"].shape[-1], normalizer)
     t0 = time.perf_counter()
-    ours = OursArm("ours", data, normalizer, networks, torch_threads=1)
+    ours = OursArm("ours", data, normalizer, networks, search_threads=1)
     build_ours = time.perf_counter() - t0
-    ours_t = OursArm("ours scan t=2", data, normalizer, networks, torch_threads=2)
+    ours_t = OursArm("ours all cores", data, normalizer, networks, search_threads=-1)
     t0 = time.perf_counter()
     official = OfficialArm("official t=1", data, ours.loss, threads=1)
     build_official = time.perf_counter() - t0
@@ -289,7 +291,7 @@ def compare(label, data, segments, seg_steps, official_threads):
     for arm in arms:
         summary[f"{arm.name} st/s"] = total_steps / totals[arm.name]
     summary["ours/official t=1"] = totals["official t=1"] / totals["ours"]
-    summary["ours scan t=2/official t=1"] = totals["official t=1"] / totals["ours scan t=2"]
+    summary["ours all cores/official t=1"] = totals["official t=1"] / totals["ours all cores"]
     return summary
 
 

@@ -16,7 +16,9 @@ Configurations: ``kdtree`` with ``kdtree_workers=1`` (the library default) and `
 (the official code's); ``torch`` (the brute-force scan, default ``chunk_size``) with
 ``torch_threads`` 1 and 2; ``auto`` (on the CPU: the tree or the scan, whichever has
 cost less per query lately); ``kdtree sc=K`` with ``state_candidates=K`` (16, 32);
-``auto sc=16`` (the ``prdc-train`` default) with 1 and 2 scan threads. Configurations
+``auto sc=16`` (the ``prdc-train`` default), and the same with ``kdtree_workers=-1``,
+``torch_threads=-1`` ("all cores": ``auto`` may then run the tree or the scan on
+both cores when that has cost less). Configurations
 with ``sc`` are queried with each query's dataset row (``query(obs, act, index)``, as the
 PRDC loss does with a ``TensorDictReplayBuffer``); the build of the lists is timed.
 ``auto`` keeps one cost history per regime (in training the regime drifts over
@@ -106,6 +108,8 @@ def make_configs(data, normalizer):
     shortcuts = {size: timed_build(f"kdtree sc={size}", backend="kdtree", state_candidates=size)
                  for size in (16, 32)}
     auto_sc = timed_build("auto sc=16", backend="auto", state_candidates=16)
+    auto_all = timed_build("auto sc=16 all cores", backend="auto", state_candidates=16,
+                           kdtree_workers=-1, torch_threads=-1)
 
     def kd_query(workers):
         def q(obs, act, rows, regime):
@@ -121,7 +125,7 @@ def make_configs(data, normalizer):
 
         return q
 
-    def auto_query(t, threads, with_rows):
+    def auto_query(t, with_rows):
         # One cost history per regime: in training the regime drifts over thousands of
         # steps, while this loop alternates regimes at every call.
         histories = {}
@@ -129,7 +133,6 @@ def make_configs(data, normalizer):
 
         def q(obs, act, rows, regime):
             index = t._index
-            index.scan.threads = threads
             cost, age = histories.get(regime, calibrated)
             index.cost, index.age = dict(cost), dict(age)
             out = t.query(obs, act, rows if with_rows else None)
@@ -146,10 +149,10 @@ def make_configs(data, normalizer):
         "kdtree w=-1": kd_query(-1),
         "torch t=1": torch_query(1),
         "torch t=2": torch_query(2),
-        "auto t=1": auto_query(auto, 1, False),
+        "auto": auto_query(auto, False),
         **{f"kdtree sc={size}": sc_query(size) for size in shortcuts},
-        "auto sc=16 t=1": auto_query(auto_sc, 1, True),
-        "auto sc=16 t=2": auto_query(auto_sc, 2, True),
+        "auto sc=16": auto_query(auto_sc, True),
+        "auto sc=16 all cores": auto_query(auto_all, True),
     }
     return configs, builds
 

@@ -13,12 +13,12 @@ and soft update every 2nd call): exactly what ``PRDCTrainer`` runs per step, min
 hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_num_threads(1)``.
 
 (a) a real training run: TD3+BC and PRDC with ``state_candidates=16`` on three
-    backends (``kdtree``; ``auto``, the ``prdc-train`` default, with the scan on 1
-    and on 2 threads) train from the same initial weights, interleaved in segments;
-    each segment reports TD3+BC's ms/step, each PRDC arm's ratio to it, and the
-    mean ``nn_distance`` of the default arm (the distance from ``(beta z(s), pi(s))``
-    to its neighbour, logged by the stepper). The random initial policy is far from
-    the data and comes nearer as it trains.
+    backends (``kdtree``; ``auto``, the ``prdc-train`` default, on one core and on
+    all cores, i.e. ``kdtree_workers=torch_threads=-1``) train from the same initial
+    weights, interleaved in segments; each segment reports TD3+BC's ms/step, each
+    PRDC arm's ratio to it, and the mean ``nn_distance`` of the default arm (the
+    distance from ``(beta z(s), pi(s))`` to its neighbour, logged by the stepper). The
+    random initial policy is far from the data and comes nearer as it trains.
 
 (b) synthetic regimes. The search must see queries of a given regime while everything
     else stays the cost of a real step. For this, the PRDC loss's ``policy_action``
@@ -33,10 +33,10 @@ hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_nu
     Blocks of steps of each arm are interleaved (order rotating), repeated, and the
     medians of ms/step and of the per-repetition ratio PRDC/TD3+BC are reported.
     Before each timed block, ``WARMUP`` untimed steps let ``auto``'s cost history see
-    the regime. Configurations, all with ``state_candidates=16`` except ``torch``:
+    the regime. Configurations, all with ``state_candidates=16`` unless said:
     ``kdtree``; ``auto`` (default), with the search overlapping the critic step or
-    not, and with 2 scan threads; ``torch`` (near and far only: it costs the same
-    everywhere).
+    not, and on all cores; ``auto`` with ``state_candidates=32``; ``torch``
+    without lists (near and far only: it costs the same everywhere).
 
 Run: ``python benchmarks/step_ratio.py [--quick]``.
 """
@@ -67,10 +67,11 @@ class Arm:
     """One algorithm/configuration: a loss, its stepper, its buffer."""
 
     def __init__(self, name, data, normalizer, networks, algo, backend="auto",
-                 torch_threads=1, state_candidates=16):
+                 all_cores=False, state_candidates=16):
         self.name = name
+        threads = -1 if all_cores else 1
         self.loss, self.stepper, self.rb = build(
-            data, algo, backend=backend, torch_threads=torch_threads,
+            data, algo, backend=backend, kdtree_workers=threads, torch_threads=threads,
             networks=networks, normalizer=normalizer, state_candidates=state_candidates,
         )
         self.trainer = fake_trainer(self.loss)
@@ -108,7 +109,7 @@ def training_run(data, normalizer, networks, segments: int, seg_steps: int):
         Arm("td3bc", data, normalizer, networks, "td3bc"),
         Arm("kdtree sc=16", data, normalizer, networks, "prdc", backend="kdtree"),
         Arm("auto sc=16", data, normalizer, networks, "prdc"),
-        Arm("auto sc=16 t=2", data, normalizer, networks, "prdc", torch_threads=2),
+        Arm("auto sc=16 all cores", data, normalizer, networks, "prdc", all_cores=True),
     ]
     prdc = [arm.name for arm in arms[1:]]
     rows = []
@@ -136,7 +137,8 @@ def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regime
     td3 = Arm("td3bc", data, normalizer, networks, "td3bc")
     kd = Arm("prdc kdtree sc=16", data, normalizer, networks, "prdc", backend="kdtree")
     auto = Arm("prdc auto sc=16", data, normalizer, networks, "prdc")
-    auto2 = Arm("prdc auto sc=16 t=2", data, normalizer, networks, "prdc", torch_threads=2)
+    auto2 = Arm("prdc auto sc=16 all cores", data, normalizer, networks, "prdc", all_cores=True)
+    auto32 = Arm("prdc auto sc=32", data, normalizer, networks, "prdc", state_candidates=32)
     th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch",
              state_candidates=0)
     # (label, arm, overlap, regimes)
@@ -144,10 +146,11 @@ def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regime
         ("kdtree sc=16", kd, False, REGIMES),
         ("auto sc=16 (default)", auto, False, REGIMES),
         ("auto sc=16 ovl=T", auto, True, REGIMES),
-        ("auto sc=16 t=2", auto2, False, REGIMES),
+        ("auto sc=16 all cores", auto2, False, REGIMES),
+        ("auto sc=32", auto32, False, REGIMES),
         ("torch", th, False, torch_regimes),
     ]
-    arms = (td3, kd, auto, auto2, th)
+    arms = (td3, kd, auto, auto2, auto32, th)
     td3.run(20)
     for arm in arms[1:]:
         arm.set_regime("near")

@@ -687,13 +687,19 @@ class _KDTreeIndex:
         self.workers = workers
 
     def search(
-        self, keys: torch.Tensor, k: int, bound: torch.Tensor | None = None
+        self,
+        keys: torch.Tensor,
+        k: int,
+        bound: torch.Tensor | None = None,
+        workers: int | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The ``k`` nearest keys; ``bound``: a known upper bound on each ``k``-th distance."""
+        """The ``k`` nearest keys; ``bound``: a known upper bound on each ``k``-th
+        distance; ``workers``: threads of this call (default: the index's)."""
+        workers = self.workers if workers is None else workers
         keys_np = keys.cpu().numpy()
         ks = list(range(1, k + 1))
         if bound is None:
-            distance, index = self.tree.query(keys_np, k=ks, workers=self.workers)
+            distance, index = self.tree.query(keys_np, k=ks, workers=workers)
             return torch.from_numpy(distance), torch.from_numpy(index.astype(np.int64))
         bound_np = bound.cpu().numpy()
         distance = np.empty((keys_np.shape[0], k))
@@ -704,25 +710,28 @@ class _KDTreeIndex:
             # Widened: the tree's own float64 distances may round past the bound.
             limit = float(bound_np[group].max()) * (1 + 1e-9) + 1e-300
             distance[group], index[group] = self.tree.query(
-                keys_np[group], k=ks, workers=self.workers, distance_upper_bound=limit
+                keys_np[group], k=ks, workers=workers, distance_upper_bound=limit
             )
         lost = (index >= self.tree.n).any(-1)
         if lost.any():
-            distance[lost], index[lost] = self.tree.query(keys_np[lost], k=ks, workers=self.workers)
+            distance[lost], index[lost] = self.tree.query(keys_np[lost], k=ks, workers=workers)
         return torch.from_numpy(distance), torch.from_numpy(index)
 
 
 class _AdaptiveIndex:
-    """On the CPU: the kd-tree or the brute-force scan, whichever costs less per query.
+    """On the CPU: the kd-tree or the brute-force scan, on one thread or on ``workers``
+    / ``threads``, whichever has cost least per query.
 
-    Both are exact; they differ in cost by orders of magnitude depending on how far the
+    All are exact; they differ in cost by orders of magnitude depending on how far the
     queries lie from the data (the tree prunes near it; the scan costs about the same
-    everywhere, less within a bound). Each call goes to the one whose running mean cost
-    per query is lower. The other one is measured again on a whole call once its
+    everywhere, less within a bound), and more threads pay only for long calls (scipy
+    starts its threads at every call). Each call takes the path whose running mean cost
+    per query is lowest. Another path is measured again on a whole call once its
     estimate is ``_REFRESH`` times its cost ratio calls old, so that a change of regime
-    is seen while re-measuring wastes at most about 1/``_REFRESH`` of the search time.
-    (A few probe queries would be cheaper but misleading: a kd-tree call on 4 queries
-    cost about twice as much per query as one on 256, measured at N = 1M.)
+    is seen while re-measuring wastes at most about 1/``_REFRESH`` of the search time
+    per path. (A few probe queries would be cheaper but misleading: at N = 1M, kd-tree
+    calls on groups of 4 queries cost up to 1.9 times as much per query as calls on
+    256.)
     """
 
     _REFRESH = 20
@@ -736,32 +745,45 @@ class _AdaptiveIndex:
         # In the tree's leaf order, so that the scan can skip chunks far from a query.
         leaf_order = torch.from_numpy(self.tree.tree.indices.astype(np.int64))
         self.scan = _TorchIndex(keys, chunk_size, threads, leaf_order)
-        self.cost = {"tree": 0.0, "scan": 0.0}
-        self.age = {"tree": 0, "scan": 0}
+        # (backend, threads) per path; an unmeasured path has cost 0 and is tried first.
+        self.paths = {"tree": (self.tree, 1), "scan": (self.scan, 1)}
+        if workers != 1:
+            self.paths[f"tree x{workers}"] = (self.tree, workers)
+        if threads != 1:
+            self.paths[f"scan x{threads}"] = (self.scan, threads)
+        self.cost = dict.fromkeys(self.paths, 0.0)
+        self.age = dict.fromkeys(self.paths, 0)
         calibration = keys[: self._CALIBRATION]
         self.scan.search(calibration, 1)  # untimed: the first call pays for allocation
-        self._run("scan", calibration, 1, None, refresh=True)
+        for name in self.paths:
+            if name.startswith("scan"):
+                self._run(name, calibration, 1, None, refresh=True)
 
     def search(
         self, keys: torch.Tensor, k: int, bound: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        # An unmeasured tree (cost 0) is tried first.
-        best = "tree" if self.cost["tree"] <= self.cost["scan"] else "scan"
-        other = "scan" if best == "tree" else "tree"
-        ratio = self.cost[other] / max(self.cost[best], 1e-12)
-        if self.age[other] >= self._REFRESH * ratio:
-            return self._run(other, keys, k, bound, refresh=True)
+        best = min(self.cost, key=self.cost.get)
+        for name, age in self.age.items():
+            if age >= self._REFRESH * self.cost[name] / max(self.cost[best], 1e-12):
+                return self._run(name, keys, k, bound, refresh=True)
         return self._run(best, keys, k, bound, refresh=False)
 
-    def _run(self, path, keys, k, bound, refresh):
+    def _run(self, name, keys, k, bound, refresh):
+        backend, threads = self.paths[name]
         start = time.perf_counter()
-        result = getattr(self, path).search(keys, k, bound)
-        # A scan has a fixed cost per chunk: small batches are charged as 32 queries.
-        count = keys.shape[0] if path == "tree" else max(keys.shape[0], 32)
+        if backend is self.tree:
+            result = self.tree.search(keys, k, bound, workers=threads)
+            count = keys.shape[0]
+        else:
+            result = self.scan.search(keys, k, bound, threads=threads)
+            # A scan has a fixed cost per chunk: small batches are charged as 32 queries.
+            count = max(keys.shape[0], 32)
         cost = (time.perf_counter() - start) / max(count, 1)
-        past = self.cost[path]
-        self.cost[path] = cost if refresh or past == 0.0 else self._DECAY * past + (1 - self._DECAY) * cost
-        self.age = {name: 0 if name == path else age + 1 for name, age in self.age.items()}
+        past = self.cost[name]
+        self.cost[name] = (
+            cost if refresh or past == 0.0 else self._DECAY * past + (1 - self._DECAY) * cost
+        )
+        self.age = {other: 0 if other == name else age + 1 for other, age in self.age.items()}
         return result
 
 
@@ -830,14 +852,19 @@ class _TorchIndex:
             self.boxes = (low32, high32)
 
     def search(
-        self, queries: torch.Tensor, k: int, bound: torch.Tensor | None = None
+        self,
+        queries: torch.Tensor,
+        k: int,
+        bound: torch.Tensor | None = None,
+        threads: int | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The ``k`` nearest keys; ``bound``: a known upper bound on each ``k``-th
-        distance, used to skip chunks when the keys have a spatial order."""
+        distance, used to skip chunks when the keys have a spatial order; ``threads``:
+        CPU threads of this call (default: the index's)."""
         if self.threads is None:
             return self._search(queries, k, bound)
         caller_threads = torch.get_num_threads()
-        torch.set_num_threads(self.threads)
+        torch.set_num_threads(self.threads if threads is None else threads)
         try:
             return self._search(queries, k, bound)
         finally:

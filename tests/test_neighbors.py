@@ -133,9 +133,9 @@ def adaptive_transform(monkeypatch, tree_cost, scan_cost):
     for part in ("tree", "scan"):
         search = getattr(index, part).search
 
-        def counting(queries, *args, search=search, part=part):
+        def counting(queries, *args, search=search, part=part, **kwargs):
             used[part].append(queries.shape[0])
-            return search(queries, *args)
+            return search(queries, *args, **kwargs)
 
         monkeypatch.setattr(getattr(index, part), "search", counting)
     return transform, obs, act, used
@@ -165,6 +165,24 @@ def test_auto_cpu_index_measures_the_other_path_again_after_refresh_times_its_ra
     for _ in range(calls + 1):
         transform.query(obs[:64], act[:64])
     assert len(used["tree"]) == calls and used["scan"] == [64]
+
+
+def test_auto_cpu_index_tries_each_thread_count_once_then_keeps_the_cheapest(monkeypatch):
+    obs, act = trajectory_data(2000, 5, 3, seed=3)
+    transform = NearestNeighborTransform(
+        beta=2.0, normalizer=dataset_normalizer(obs), kdtree_workers=2, torch_threads=2
+    ).build(as_td(obs, act))
+    index = transform._index
+    assert set(index.cost) == {"tree", "tree x2", "scan", "scan x2"}
+    taken = []
+    run = index._run
+    monkeypatch.setattr(index, "_run", lambda name, *a, **kw: taken.append(name) or run(name, *a, **kw))
+    transform.query(obs[:64], act[:64])
+    transform.query(obs[:64], act[:64])
+    assert taken == ["tree", "tree x2"]  # the scans were measured at build time
+    index.cost = {"tree": 1e-6, "tree x2": 2e-6, "scan": 1e-3, "scan x2": 1e-3}
+    transform.query(obs[:64], act[:64])
+    assert taken[-1] == "tree"
 
 
 def test_auto_cpu_index_measures_both_costs():
