@@ -43,7 +43,6 @@ import argparse
 import gc
 import time
 
-import numpy as np
 import torch
 
 from _common import (

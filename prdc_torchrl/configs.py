@@ -92,16 +92,18 @@ class PRDCLossConfig(LossConfig):
     k: int = 1
     k_mode: str = "kth"
     backend: str = "auto"
+    # Threads of a kd-tree search and of the brute-force scan on the CPU; -1 for all
+    # cores. Under auto, the most a search may use (it also tries one thread).
     kdtree_workers: int = 1
-    # Threads of the brute-force scan on the CPU; -1 for all cores.
     torch_threads: int = 1
     # None: 2048 keys per matrix product on the CPU, 131072 on CUDA.
     chunk_size: Optional[int] = None
-    # Lists of each row's 16 nearest dataset states let most searches skip the tree,
-    # exactly (NearestNeighborTransform). N=1M, M=23, idle (benchmarks/query_backends.py):
-    # 256 queries near 2.07 against 3.88 ms, mid 8.76 against 13.8, far 374 against 394;
-    # build 8.8 s. 32 lists: mid 4.98 ms, but a 24.9 s build; at N=2M with 29-D states,
-    # 16 lists take 61 s to build. 0 turns them off.
+    # Lists of each row's 16 nearest dataset states let most searches skip the backend,
+    # exactly (NearestNeighborTransform); their distance also bounds the rest, which lets
+    # auto's scan skip far chunks. N=1M, M=23 (benchmarks/query_backends.py), 256
+    # queries near/mid/far, ms: auto 16 lists 2.57/9.01/92.8, kdtree without lists
+    # 4.65/19.7/438; the lists took 11 s to build. 32 lists: mid 5.62 (kdtree), but a
+    # 22 s build. 0 turns them off.
     state_candidates: int = 16
     policy_noise: float = 0.2
     noise_clip: float = 0.5

@@ -171,14 +171,16 @@ class NearestNeighborTransform(Transform):
             not measured.
         state_candidates (int): rows listed per dataset row for the shortcut above,
             at least ``k``; ``0`` turns it off. Defaults to ``0``.
-        kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores.
-            Defaults to ``1``: the official code passes ``-1``, but scipy then starts
-            threads at every call, which costs more than a 256-query search near the
-            data (measured here: 3.5 ms against 0.15 ms at N=10k, 2.4 ms against
-            0.74 ms at N=1M, M=23).
+        kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores. Under
+            ``"auto"``, the most it may use: it also tries one thread, and uses
+            whichever has cost less. Defaults to ``1``: the official code passes ``-1``,
+            but scipy then starts threads at every call, which costs more than a
+            256-query search near the data (measured here: 3.5 ms against 0.15 ms at
+            N=10k, 2.4 ms against 0.74 ms at N=1M, M=23).
         torch_threads (int): CPU threads of the brute-force scan, ``-1`` for all
-            cores; the caller's ``torch.get_num_threads()`` is restored after each
-            search. Defaults to ``1``.
+            cores; under ``"auto"`` the most it may use, as above. The caller's
+            ``torch.get_num_threads()`` is restored after each search. Defaults to
+            ``1``.
         observation_key (NestedKey): the state entry. Defaults to ``"observation"``.
         action_key (NestedKey): the action entry. Defaults to ``"action"``.
         index_key (NestedKey): the entry of a sampled batch holding each row's dataset

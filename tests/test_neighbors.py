@@ -146,7 +146,7 @@ def test_auto_cpu_index_sends_far_queries_to_the_scan_once_the_tree_costs_more(m
     q_act = torch.rand(64, 3) * 2 - 1
     out = transform.query(obs[:64], q_act)
     assert used == {"tree": [], "scan": [64]}
-    dist, idx = oracle(transform, obs[:64], q_act, obs, act)
+    _, idx = oracle(transform, obs[:64], q_act, obs, act)
     assert torch.equal(out["index"], idx[:, 0])
 
 
@@ -450,7 +450,7 @@ def test_kdtree_search_within_a_bound_too_small_still_finds_the_neighbours():
 
 
 def test_state_candidate_lists_built_in_blocks_equal_one_pass(monkeypatch):
-    from prdc_torchrl.neighbors import _TorchIndex, _StateCandidates
+    from prdc_torchrl.neighbors import _StateCandidates
 
     obs, act = trajectory_data(300, 3, 1, seed=7)
     _, one_pass = shortcut_pair(obs, act, 8)
