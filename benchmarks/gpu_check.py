@@ -11,8 +11,9 @@ CPU (use with ``--quick``; it exists to test the script itself).
    actions at distances d and d * (1 + delta) from the query's action
    (delta = 1e-7 .. 1e-5, below or near float32 resolution, so that the float32 GEMM
    cannot order them and the float64 re-score must); for half of them the nearer row
-   also has an exact duplicate (an exact tie: either index is accepted). Run at beta = 2 and at
-   beta = 1000 (large key norms: exercises the certified float64 fallback).
+   also has an exact duplicate (an exact tie: either index is accepted). Run at beta = 2
+   and at beta = 1000 (large key norms: a wide float32 error bound, so that more blocks
+   are re-scored in float64).
 2. Throughput: PRDC and TD3+BC through our pipeline at hopper-medium size (N = 1M,
    obs 11, act 3, synthetic trajectory-like data), with the data in a CUDA
    ``LazyTensorStorage`` (``make_replay_buffer(data, device="cuda")``), the index on
