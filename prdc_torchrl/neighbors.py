@@ -835,7 +835,8 @@ class _TorchIndex:
         self.chunk_size = max(self._BLOCK, chunk_size // self._BLOCK * self._BLOCK)
         self.threads = threads if keys.device.type == "cpu" else None
         self.rows = order
-        stored = (keys if order is None else keys[order]).to(torch.float32)
+        ordered = keys if order is None else keys[order]
+        stored = ordered.to(torch.float32)
         chunks = -(-n // self.chunk_size)
         padded = torch.zeros(chunks * self.chunk_size, width + 1, device=keys.device)
         padded[:n, :width] = stored
@@ -844,7 +845,6 @@ class _TorchIndex:
         self.keys32 = padded.view(chunks, self.chunk_size, width + 1)
         self.boxes = None
         if order is not None:
-            ordered = keys[order]
             low = torch.stack([c.amin(0) for c in ordered.split(self.chunk_size)])
             high = torch.stack([c.amax(0) for c in ordered.split(self.chunk_size)])
             # Rounded outwards to float32, so that the float32 boxes still contain the keys.
