@@ -849,8 +849,9 @@ class _TorchIndex:
             high = torch.stack([c.amax(0) for c in ordered.split(self.chunk_size)])
             # Rounded outwards to float32, so that the float32 boxes still contain the keys.
             low32, high32 = low.to(torch.float32), high.to(torch.float32)
-            low32 = torch.where(low32.double() > low, low32.nextafter(low32 - 1), low32)
-            high32 = torch.where(high32.double() < high, high32.nextafter(high32 + 1), high32)
+            inf = torch.full_like(low32, float("inf"))
+            low32 = torch.where(low32.double() > low, low32.nextafter(-inf), low32)
+            high32 = torch.where(high32.double() < high, high32.nextafter(inf), high32)
             self.boxes = (low32, high32)
 
     def search(

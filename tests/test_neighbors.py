@@ -228,8 +228,17 @@ def test_auto_scan_within_the_list_bound_skips_far_chunks_and_stays_exact(k, mon
     assert 0 < owners.shape[0] < chunks * owners.unique().shape[0] / 2  # most (chunk, query) pairs skipped
 
 
-def test_scan_boxes_contain_their_keys_after_rounding_to_float32():
-    obs = 0.1 + 1e-9 * torch.arange(300, dtype=torch.float64).unsqueeze(1).repeat(1, 3)
+def _columns(*values):
+    return torch.tensor(values, dtype=torch.float64).expand(300, -1).clone()
+
+
+# 0.1 rounds up in float32. At 2**25 the float32 spacing is 4: 2**25 + 1 rounds down and
+# 2**25 + 3 up, and x - 1 rounds back to x, so rounding outwards must step past it.
+@pytest.mark.parametrize("obs", [
+    0.1 + 1e-9 * torch.arange(300, dtype=torch.float64).unsqueeze(1).repeat(1, 3),
+    _columns(2.0**25 + 1, 2.0**25 + 3, -(2.0**25) - 1),
+])
+def test_scan_boxes_contain_their_keys_after_rounding_to_float32(obs):
     act = torch.zeros(300, 1, dtype=torch.float64)
     keys = torch.cat([obs, act], -1)
     scan = _TorchIndex(keys, 64, 1, torch.arange(300))
