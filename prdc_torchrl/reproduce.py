@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 
 __all__ = ["LINEWORLD_OVERRIDES", "PAPER_TABLE", "run_job", "reproduce_lineworld", "main"]
 
@@ -40,6 +41,9 @@ _STATE_GRID = torch.linspace(0.0, 101.0, 203).unsqueeze(-1)
 #   D4RL sizes the 60 jobs take hours on 2 cores (BEAR: 74 against 12 ms per step).
 # - BEAR's MMD-only warm-up lasts 10% of training, the fraction of the official code
 #   (100k of 1M steps); its D4RL default (40k) would outlast the 10k-step run.
+# Mean seconds per 10k-step job in the full run of the README (2 workers, one thread
+# each): only their order matters, for scheduling.
+_JOB_SECONDS = {"bear": 160.0, "prdc": 60.0, "td3bc": 52.0}
 LINEWORLD_OVERRIDES = {
     "prdc": ["network.hidden=[64,64]"],
     "td3bc": ["network.hidden=[64,64]"],
@@ -66,13 +70,18 @@ def run_job(job: dict) -> dict:
     task = f"lineworld-{job['dataset']}"
     run_dir = Path(job["out"]) / task / job["algorithm"] / f"seed_{job['seed']}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    cfg = _compose([
+    overrides = [
         f"task={task}", f"algorithm={job['algorithm']}", f"seed={job['seed']}",
         f"trainer.total_steps={job['steps']}", f"trainer.eval_interval={job['steps']}",
         f"trainer.eval_episodes={job['episodes']}", "trainer.eval_max_steps=105",
         f"trainer.checkpoint_interval={job['steps']}", "trainer.progress_bar=false",
         "logger=none", *LINEWORLD_OVERRIDES[job["algorithm"]], *job["overrides"],
-    ])
+    ]
+    cfg = _compose(overrides)
+    # Where prdc-train's Hydra keeps them, so that a tool can re-compose any run's
+    # config the same way (examples/lineworld_diagnosis.py does).
+    (run_dir / ".hydra").mkdir(exist_ok=True)
+    OmegaConf.save(OmegaConf.create(overrides), run_dir / ".hydra" / "overrides.yaml")
     start = time.perf_counter()
     trainer = build_trainer(cfg, run_dir, job["algorithm"])
     trainer.train()
@@ -110,6 +119,16 @@ def _table(results: list[dict], seeds: int, episodes: int) -> str:
     return "\n".join(lines)
 
 
+def _job_times(results: list[dict]) -> str:
+    means = ", ".join(
+        f"{_LABELS[a]} {sum(times) / len(times):.0f} s"
+        for a in ALGORITHMS
+        if (times := [r["seconds"] for r in results if r["algorithm"] == a])
+    )
+    total = sum(r["seconds"] for r in results)
+    return f"mean time per job: {means}; all jobs together {total / 60:.1f} min"
+
+
 def _plot_policies(results: list[dict], path: Path) -> None:
     from matplotlib.figure import Figure
 
@@ -132,6 +151,17 @@ def _plot_policies(results: list[dict], path: Path) -> None:
     figure.savefig(path, dpi=90)
 
 
+def _make_jobs(out, seeds, steps, episodes, datasets, algorithms, overrides) -> list[dict]:
+    jobs = [
+        {"dataset": d, "algorithm": a, "seed": s, "steps": steps, "episodes": episodes,
+         "out": str(out), "overrides": list(overrides)}
+        for d in datasets for a in algorithms for s in range(seeds)
+    ]
+    # Longest jobs first, so that the last ones to finish are short and no worker
+    # idles for long at the end.
+    return sorted(jobs, key=lambda job: -_JOB_SECONDS[job["algorithm"]])
+
+
 def reproduce_lineworld(
     out: str | Path,
     *,
@@ -149,11 +179,7 @@ def reproduce_lineworld(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [
-        {"dataset": d, "algorithm": a, "seed": s, "steps": steps, "episodes": episodes,
-         "out": str(out), "overrides": list(overrides)}
-        for d in datasets for a in algorithms for s in range(seeds)
-    ]
+    jobs = _make_jobs(out, seeds, steps, episodes, datasets, algorithms, overrides)
     start = time.perf_counter()
     results = []
     # Spawned workers: each job sets its own torch threads and seeds from scratch.
@@ -172,7 +198,8 @@ def reproduce_lineworld(
         f"{table}\n\nEach cell: reached/total evaluation episodes over {seeds} seeds "
         f"({steps} steps each); ✓ only if every episode reached the goal.\n"
         f"Normalised score (return / 100 * 100), mean ± std over seeds:\n\n"
-        f"{format_table(summarize(runs))}\n\nwall time: {elapsed / 60:.1f} min, {workers} workers\n"
+        f"{format_table(summarize(runs))}\n\nwall time: {elapsed / 60:.1f} min, {workers} workers; "
+        f"{_job_times(results)}\n"
     )
     (out / "table.md").write_text(report)
     _plot_policies(results, out / "policies.png")

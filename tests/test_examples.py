@@ -2,7 +2,11 @@
 
 import importlib.util
 import math
+import re
 from pathlib import Path
+
+import pytest
+import torch
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -18,3 +22,39 @@ def test_minimal_loop_trains_and_reports_finite_losses():
     metrics = load("minimal_loop").main(steps=20)
     assert set(metrics) >= {"loss_actor", "loss_qvalue", "dc_loss", "lmbd", "nn_distance"}
     assert all(math.isfinite(v) for v in metrics.values())
+
+
+def test_diagnosis_sorts_left_going_states_by_what_holds_them():
+    diagnosis = load("lineworld_diagnosis")
+    actions = diagnosis.ACTIONS
+    right = actions >= 0
+    # Row 0: lower loss to the right, but pushed down on the way (held); row 1: the
+    # loss is lowest where the policy is (prefers left); row 2: lower loss to the
+    # right and pushed up all the way (moving right); row 3 goes right already.
+    loss_right_lower = torch.where(right, -1.0, 0.0)
+    loss_left_lower = torch.where(right, 1.0, 0.0)
+    push_down, push_up = torch.full_like(actions, -1.0), torch.ones_like(actions)
+    field = {
+        "policy": torch.tensor([-1.0, -1.0, -0.5, 0.5]),
+        "actor_loss": torch.stack([loss_right_lower, loss_left_lower, loss_right_lower, loss_left_lower]),
+        "force": torch.stack([push_down, push_up, push_up, push_down]),
+    }
+    assert diagnosis.classify(field) == {"prefers_left": [1], "held": [0], "moving_right": [2]}
+
+
+def test_diagnosis_reads_a_reproduction_run_and_plots_its_force_field(tmp_path, capsys):
+    from prdc_torchrl.reproduce import run_job
+
+    run_job({"dataset": "hard", "algorithm": "prdc", "seed": 0, "steps": 20, "episodes": 1,
+             "out": str(tmp_path), "overrides": ["trainer.steps_per_batch=10"]})
+    run_dir = tmp_path / "lineworld-hard" / "prdc" / "seed_0"
+    found = load("lineworld_diagnosis").main([str(run_dir)])
+    rows = found["prefers_left"] + found["held"] + found["moving_right"]
+    left = int(re.search(r"goes left at (\d+) of 50 dataset states", capsys.readouterr().out)[1])
+    assert len(set(rows)) == len(rows) == left
+    assert (run_dir / "force.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_diagnosis_refuses_a_directory_that_is_not_a_run(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a run directory"):
+        load("lineworld_diagnosis").main([str(tmp_path)])

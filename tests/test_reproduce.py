@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from prdc_torchrl.reproduce import PAPER_TABLE, main, reproduce_lineworld
+from prdc_torchrl.reproduce import ALGORITHMS, DATASETS, PAPER_TABLE, _make_jobs, main, reproduce_lineworld
 from prdc_torchrl.results import collect_runs, format_table, summarize
 from prdc_torchrl.results import main as results_main
 
@@ -27,6 +27,13 @@ def test_smoke_run_writes_table_plots_and_readable_runs(tmp_path, capsys):
     assert set(summary) >= {"success_rate", "return", "seconds"}
     assert results_main([str(tmp_path)]) == 0
     assert "lineworld-hard" in capsys.readouterr().out
+
+
+def test_bear_jobs_start_first_so_no_worker_idles_at_the_end():
+    jobs = _make_jobs("out", 5, 10_000, 10, DATASETS, ALGORITHMS, ())
+    order = [job["algorithm"] for job in jobs]
+    assert order == ["bear"] * 20 + ["prdc"] * 20 + ["td3bc"] * 20
+    assert len({(j["dataset"], j["algorithm"], j["seed"]) for j in jobs}) == 60
 
 
 def test_results_table_is_mean_and_population_std_over_seeds(tmp_path):
