@@ -47,12 +47,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 ACTIONS = torch.linspace(-1.0, 1.0, 81)
 
 
-def load_trainer(run_dir: Path):
-    """The run's trainer restored from its checkpoint, with logging off."""
-    from hydra import compose, initialize_config_dir
+def load_run(run_dir: Path) -> tuple:
+    """The run's trainer restored from its checkpoint, with logging off, and its ``run.json``."""
     from omegaconf import OmegaConf
 
-    from prdc_torchrl.train import CONFIG_DIR, build_trainer
+    from prdc_torchrl.train import build_trainer, compose_config
 
     saved = run_dir / ".hydra" / "overrides.yaml"
     if not saved.is_file():
@@ -60,13 +59,11 @@ def load_trainer(run_dir: Path):
             f"{run_dir} is not a run directory of prdc-train or prdc-reproduce: "
             f"it has no {saved.relative_to(run_dir)}."
         )
-    overrides = list(OmegaConf.load(saved))
-    with initialize_config_dir(version_base="1.3", config_dir=CONFIG_DIR):
-        cfg = compose("config", overrides=[*overrides, "logger=none", "resume=true"])
-    algorithm = json.loads((run_dir / "run.json").read_text())["algorithm"]
-    if algorithm != "prdc":
-        raise ValueError(f"{run_dir} is a {algorithm} run; the force field is PRDC's.")
-    return build_trainer(cfg, run_dir, algorithm)
+    cfg = compose_config([*OmegaConf.load(saved), "logger=none", "resume=true"])
+    run = json.loads((run_dir / "run.json").read_text())
+    if run["algorithm"] != "prdc":
+        raise ValueError(f"{run_dir} is a {run['algorithm']} run; the force field is PRDC's.")
+    return build_trainer(cfg, run_dir, run["algorithm"]), run
 
 
 def force_field(loss, states: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -141,7 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     args = parser.parse_args(argv)
-    trainer = load_trainer(args.run_dir)
+    trainer, run = load_run(args.run_dir)
     loss = trainer.loss_module
     states = trainer.dataset_buffer.storage[0 : len(trainer.dataset_buffer)].get(
         loss.tensor_keys.observation
@@ -156,7 +153,6 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  the loss prefers left: {len(found['prefers_left'])} states")
     print(f"  held behind a barrier: {len(found['held'])} states")
     print(f"  free to move right: {len(found['moving_right'])} states")
-    run = json.loads((args.run_dir / "run.json").read_text())
     title = f"PRDC actor's push on {run['task']}, seed {run['seed']}, step {trainer.collected_frames}"
     plot(field, states, args.run_dir / "force.png", title)
     print(f"force field: {args.run_dir / 'force.png'}")

@@ -845,8 +845,9 @@ class _TorchIndex:
         self.keys32 = padded.view(chunks, self.chunk_size, width + 1)
         self.boxes = None
         if order is not None:
-            low = torch.stack([c.amin(0) for c in ordered.split(self.chunk_size)])
-            high = torch.stack([c.amax(0) for c in ordered.split(self.chunk_size)])
+            extremes = [c.aminmax(dim=0) for c in ordered.split(self.chunk_size)]
+            low = torch.stack([e.min for e in extremes])
+            high = torch.stack([e.max for e in extremes])
             # Rounded outwards to float32, so that the float32 boxes still contain the keys.
             low32, high32 = low.to(torch.float32), high.to(torch.float32)
             inf = torch.full_like(low32, float("inf"))

@@ -51,21 +51,12 @@ LINEWORLD_OVERRIDES = {
 }
 
 
-def _compose(overrides: list[str]):
-    from hydra import compose, initialize_config_dir
-
-    from prdc_torchrl.train import CONFIG_DIR
-
-    with initialize_config_dir(version_base="1.3", config_dir=CONFIG_DIR):
-        return compose("config", overrides=overrides)
-
-
 def run_job(job: dict) -> dict:
     """Trains one (dataset, algorithm, seed) and returns its result and policy curve."""
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from prdc_torchrl.train import build_trainer
+    from prdc_torchrl.train import build_trainer, compose_config
 
     task = f"lineworld-{job['dataset']}"
     run_dir = Path(job["out"]) / task / job["algorithm"] / f"seed_{job['seed']}"
@@ -77,7 +68,7 @@ def run_job(job: dict) -> dict:
         f"trainer.checkpoint_interval={job['steps']}", "trainer.progress_bar=false",
         "logger=none", *LINEWORLD_OVERRIDES[job["algorithm"]], *job["overrides"],
     ]
-    cfg = _compose(overrides)
+    cfg = compose_config(overrides)
     # Where prdc-train's Hydra keeps them, so that a tool can re-compose any run's
     # config the same way (examples/lineworld_diagnosis.py does).
     (run_dir / ".hydra").mkdir(exist_ok=True)

@@ -38,11 +38,19 @@ from prdc_torchrl.tasks import (
     normalized_score,
 )
 
-__all__ = ["build_trainer", "main", "train"]
+__all__ = ["build_trainer", "compose_config", "main", "train"]
 
 CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
 register_configs()
+
+
+def compose_config(overrides: list[str]) -> DictConfig:
+    """``prdc-train``'s config with ``overrides``, composed outside a Hydra run."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(version_base="1.3", config_dir=CONFIG_DIR):
+        return compose("config", overrides=overrides)
 
 
 def _check_run_dir(run_dir: Path, resume: bool) -> Path | None:
