@@ -67,12 +67,13 @@ class Arm:
     """One algorithm/configuration: a loss, its stepper, its buffer."""
 
     def __init__(self, name, data, normalizer, networks, algo, backend="auto",
-                 all_cores=False, state_candidates=16):
+                 all_cores=False, state_candidates=16, deactivate_vmap=True):
         self.name = name
         threads = -1 if all_cores else 1
         self.loss, self.stepper, self.rb = build(
             data, algo, backend=backend, kdtree_workers=threads, torch_threads=threads,
             networks=networks, normalizer=normalizer, state_candidates=state_candidates,
+            deactivate_vmap=deactivate_vmap,
         )
         self.trainer = fake_trainer(self.loss)
 
