@@ -17,7 +17,7 @@ Ours: the real ``PRDCTrainer`` (``make_trainer``: no logger, no progress bar, no
 checkpoint, no evaluation) over ``make_prdc_loss`` + ``make_td3_stepper`` with the
 library defaults (backend auto: on the CPU the kd-tree or the brute-force scan,
 whichever has cost less lately; ``kdtree_workers=1``, ``torch_threads=1``,
-``state_candidates=16``, ``overlap_search=False``); a second arm with
+``state_candidates=32``, ``overlap_search=False``); a second arm with
 ``kdtree_workers=torch_threads=-1``, so that its search may use both cores, as the
 official search does.
 

@@ -16,9 +16,9 @@ Configurations: ``kdtree`` with ``kdtree_workers=1`` (the library default) and `
 (the official code's); ``torch`` (the brute-force scan, default ``chunk_size``) with
 ``torch_threads`` 1 and 2; ``auto`` (on the CPU: the tree or the scan, whichever has
 cost less per query lately); ``kdtree sc=K`` with ``state_candidates=K`` (16, 32);
-``auto sc=16`` (the ``prdc-train`` default), and the same with ``kdtree_workers=-1``,
+``auto sc=32`` (the ``prdc-train`` default), the same with ``kdtree_workers=-1``,
 ``torch_threads=-1`` ("all cores": ``auto`` may then run the tree or the scan on
-both cores when that has cost less). Configurations
+both cores when that has cost less), and ``auto sc=16``. Configurations
 with ``sc`` are queried with each query's dataset row (``query(obs, act, index)``, as the
 PRDC loss does with a ``TensorDictReplayBuffer``); the build of the lists is timed.
 ``auto`` keeps one cost history per regime (in training the regime drifts over
@@ -30,7 +30,7 @@ GEMM). An index that differs is accepted only as an exact tie (same float64
 distance).
 
 Memory: at N=2M, M=37 (AntMaze-sized keys: obs 29 + act 8), for each backend (and
-``kdtree`` with ``state_candidates=16``) the
+``kdtree`` with ``state_candidates=16``, ``auto`` with 16 and 32) the
 build time, the resident-set growth (retained after build, and the peak during it,
 from /proc/self/status) and the bytes of the arrays the index holds.
 
@@ -40,6 +40,7 @@ Run: ``python benchmarks/query_backends.py [--quick]``.
 from __future__ import annotations
 
 import argparse
+import copy
 import gc
 import time
 
@@ -106,9 +107,10 @@ def make_configs(data, normalizer):
     auto = timed_build("auto", backend="auto")
     shortcuts = {size: timed_build(f"kdtree sc={size}", backend="kdtree", state_candidates=size)
                  for size in (16, 32)}
-    auto_sc = timed_build("auto sc=16", backend="auto", state_candidates=16)
-    auto_all = timed_build("auto sc=16 all cores", backend="auto", state_candidates=16,
+    auto_sc = timed_build("auto sc=32", backend="auto", state_candidates=32)
+    auto_all = timed_build("auto sc=32 all cores", backend="auto", state_candidates=32,
                            kdtree_workers=-1, torch_threads=-1)
+    auto_sc16 = timed_build("auto sc=16", backend="auto", state_candidates=16)
 
     def kd_query(workers):
         def q(obs, act, rows, regime):
@@ -128,12 +130,11 @@ def make_configs(data, normalizer):
         # One cost history per regime: in training the regime drifts over thousands of
         # steps, while this loop alternates regimes at every call.
         histories = {}
-        calibrated = (dict(t._index.cost), dict(t._index.age))
+        calibrated = copy.deepcopy((t._index.cost, t._index.age))
 
         def q(obs, act, rows, regime):
             index = t._index
-            cost, age = histories.get(regime, calibrated)
-            index.cost, index.age = dict(cost), dict(age)
+            index.cost, index.age = copy.deepcopy(histories.get(regime, calibrated))
             out = t.query(obs, act, rows if with_rows else None)
             histories[regime] = (index.cost, index.age)
             return out
@@ -150,8 +151,9 @@ def make_configs(data, normalizer):
         "torch t=2": torch_query(2),
         "auto": auto_query(auto, False),
         **{f"kdtree sc={size}": sc_query(size) for size in shortcuts},
-        "auto sc=16": auto_query(auto_sc, True),
-        "auto sc=16 all cores": auto_query(auto_all, True),
+        "auto sc=32": auto_query(auto_sc, True),
+        "auto sc=32 all cores": auto_query(auto_all, True),
+        "auto sc=16": auto_query(auto_sc16, True),
     }
     return configs, builds
 
@@ -246,8 +248,8 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int, state_candida
             held += scan.rows.nbytes - scan.keys64.nbytes
             parts.append("leaf order")
     if t._shortcut is not None:
-        held += t._shortcut.lists.nbytes + t._shortcut.radius.nbytes
-        parts.append("lists + radius")
+        held += t._shortcut.lists.nbytes + sum(r.nbytes for _, r in t._shortcut.stages)
+        parts.append("lists + radii")
     what = " + ".join(parts)
     q_t = []
     for _ in range(5 if backend != "torch" else 1):
@@ -274,7 +276,9 @@ def memory_section(n: int, obs_dim: int, act_dim: int, threads: int):
     import sys
 
     rows = []
-    for backend, state_candidates in (("kdtree", 0), ("kdtree", 16), ("torch", 0), ("auto", 16)):
+    for backend, state_candidates in (
+        ("kdtree", 0), ("kdtree", 16), ("torch", 0), ("auto", 16), ("auto", 32)
+    ):
         out = subprocess.run(
             [sys.executable, __file__, "--memory-child", backend, str(n), str(obs_dim),
              str(act_dim), str(state_candidates), "--threads", str(threads)],

@@ -12,9 +12,9 @@ What is timed, per step: ``batch = rb.sample(256)`` (through the buffer's transf
 and soft update every 2nd call): exactly what ``PRDCTrainer`` runs per step, minus its
 hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_num_threads(1)``.
 
-(a) a real training run: TD3+BC and PRDC with ``state_candidates=16`` on three
-    backends (``kdtree``; ``auto``, the ``prdc-train`` default, on one core and on
-    all cores, i.e. ``kdtree_workers=torch_threads=-1``) train from the same initial
+(a) a real training run: TD3+BC and three PRDC arms (``kdtree`` with
+    ``state_candidates=32``; ``auto`` with 32, the ``prdc-train`` default; ``auto`` with
+    16, the default before the lists were tried in stages) train from the same initial
     weights, interleaved in segments; each segment reports TD3+BC's ms/step, each
     PRDC arm's ratio to it, and the mean ``nn_distance`` of the default arm (the
     distance from ``(beta z(s), pi(s))`` to its neighbour, logged by the stepper). The
@@ -33,10 +33,11 @@ hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_nu
     Blocks of steps of each arm are interleaved (order rotating), repeated, and the
     medians of ms/step and of the per-repetition ratio PRDC/TD3+BC are reported.
     Before each timed block, ``WARMUP`` untimed steps let ``auto``'s cost history see
-    the regime. Configurations, all with ``state_candidates=16`` unless said:
+    the regime. Configurations, all with ``state_candidates=32`` unless said:
     ``kdtree``; ``auto`` (default), with the search overlapping the critic step or
-    not, and on all cores; ``auto`` with ``state_candidates=32``; ``torch``
-    without lists (near and far only: it costs the same everywhere).
+    not, and on all cores (``kdtree_workers=torch_threads=-1``); ``auto`` with
+    ``state_candidates=16``; ``torch`` without lists (near and far only: it costs the
+    same everywhere).
 
 Run: ``python benchmarks/step_ratio.py [--quick]``.
 """
@@ -67,7 +68,7 @@ class Arm:
     """One algorithm/configuration: a loss, its stepper, its buffer."""
 
     def __init__(self, name, data, normalizer, networks, algo, backend="auto",
-                 all_cores=False, state_candidates=16, deactivate_vmap=True):
+                 all_cores=False, state_candidates=32, deactivate_vmap=True):
         self.name = name
         threads = -1 if all_cores else 1
         self.loss, self.stepper, self.rb = build(
@@ -108,9 +109,9 @@ class Arm:
 def training_run(data, normalizer, networks, segments: int, seg_steps: int):
     arms = [
         Arm("td3bc", data, normalizer, networks, "td3bc"),
-        Arm("kdtree sc=16", data, normalizer, networks, "prdc", backend="kdtree"),
-        Arm("auto sc=16", data, normalizer, networks, "prdc"),
-        Arm("auto sc=16 all cores", data, normalizer, networks, "prdc", all_cores=True),
+        Arm("kdtree sc=32", data, normalizer, networks, "prdc", backend="kdtree"),
+        Arm("auto sc=32", data, normalizer, networks, "prdc"),
+        Arm("auto sc=16", data, normalizer, networks, "prdc", state_candidates=16),
     ]
     prdc = [arm.name for arm in arms[1:]]
     rows = []
@@ -136,22 +137,22 @@ def training_run(data, normalizer, networks, segments: int, seg_steps: int):
 
 def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regimes):
     td3 = Arm("td3bc", data, normalizer, networks, "td3bc")
-    kd = Arm("prdc kdtree sc=16", data, normalizer, networks, "prdc", backend="kdtree")
-    auto = Arm("prdc auto sc=16", data, normalizer, networks, "prdc")
-    auto2 = Arm("prdc auto sc=16 all cores", data, normalizer, networks, "prdc", all_cores=True)
-    auto32 = Arm("prdc auto sc=32", data, normalizer, networks, "prdc", state_candidates=32)
+    kd = Arm("prdc kdtree sc=32", data, normalizer, networks, "prdc", backend="kdtree")
+    auto = Arm("prdc auto sc=32", data, normalizer, networks, "prdc")
+    auto2 = Arm("prdc auto sc=32 all cores", data, normalizer, networks, "prdc", all_cores=True)
+    auto16 = Arm("prdc auto sc=16", data, normalizer, networks, "prdc", state_candidates=16)
     th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch",
              state_candidates=0)
     # (label, arm, overlap, regimes)
     configs = [
-        ("kdtree sc=16", kd, False, REGIMES),
-        ("auto sc=16 (default)", auto, False, REGIMES),
-        ("auto sc=16 ovl=T", auto, True, REGIMES),
-        ("auto sc=16 all cores", auto2, False, REGIMES),
-        ("auto sc=32", auto32, False, REGIMES),
+        ("kdtree sc=32", kd, False, REGIMES),
+        ("auto sc=32 (default)", auto, False, REGIMES),
+        ("auto sc=32 ovl=T", auto, True, REGIMES),
+        ("auto sc=32 all cores", auto2, False, REGIMES),
+        ("auto sc=16", auto16, False, REGIMES),
         ("torch", th, False, torch_regimes),
     ]
-    arms = (td3, kd, auto, auto2, auto32, th)
+    arms = (td3, kd, auto, auto2, auto16, th)
     td3.run(20)
     for arm in arms[1:]:
         arm.set_regime("near")

@@ -98,13 +98,12 @@ class PRDCLossConfig(LossConfig):
     torch_threads: int = 1
     # None: 2048 keys per matrix product on the CPU, 131072 on CUDA.
     chunk_size: Optional[int] = None
-    # Lists of each row's 16 nearest dataset states let most searches skip the backend,
+    # Lists of each row's 32 nearest dataset states let most searches skip the backend,
     # exactly (NearestNeighborTransform); their distance also bounds the rest, which lets
-    # auto's scan skip far chunks. N=1M, M=23 (benchmarks/query_backends.py), 256
-    # queries near/mid/far, ms: auto 16 lists 2.57/9.01/92.8, kdtree without lists
-    # 4.65/19.7/438; the lists took 11 s to build. 32 lists: mid 5.62 (kdtree), but a
-    # 22 s build. 0 turns them off.
-    state_candidates: int = 16
+    # auto's scan skip far chunks. N=1M, M=23, 256 queries near/mid, ms, interleaved in
+    # one run: 32 lists (tried 8, 16, then 32 rows) 0.83/3.22, 16 lists 1.16/7.14; the
+    # build takes about twice as long (22 against 10 s at 1M). 0 turns them off.
+    state_candidates: int = 32
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     loss_function: str = "l2"

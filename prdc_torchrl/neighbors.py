@@ -147,6 +147,13 @@ class NearestNeighborTransform(Transform):
     and every query the bound does not settle, goes to the backend. The answer is
     therefore the backend's, up to exact ties. Rows whose state repeats more than
     :math:`K` times (lineworld) have :math:`r_i = 0` and always go to the backend.
+    The lists are tried in stages of growing length, :math:`K` halved while that
+    leaves at least 8 (and ``k``) rows: 8, 16, then 32 rows for :math:`K = 32`, each
+    certified by the state distance of the first row beyond it, and each stage only
+    for the queries the previous ones did not settle. Near the data most queries stop
+    at 8 rows; farther out a long list settles more of them (N = 1M, M = 23, 256
+    queries, ms, near/mid: 0.83/3.22 with :math:`K = 32` in stages, 1.74/3.74 with
+    all 32 rows at once, 1.16/7.14 with 16).
 
     Args:
         beta (float): weight of the state in the key. Large values make the search
@@ -404,7 +411,9 @@ class NearestNeighborTransform(Transform):
                 keys, self.kdtree_workers, self.chunk_size, self.torch_threads
             )
         self._shortcut = (
-            _StateCandidates(keys.to(self.index_device), observation.shape[-1], self.state_candidates)
+            _StateCandidates(
+                keys.to(self.index_device), observation.shape[-1], self.state_candidates, self.k
+            )
             if self.state_candidates > 0
             else None
         )
@@ -603,34 +612,43 @@ def _cpu_count() -> int:
 
 
 class _StateCandidates:
-    r"""Per-row lists of the nearest dataset states, and the bound that certifies them.
+    r"""Per-row lists of the nearest dataset states, and the bounds that certify them.
 
     ``lists[i]``: the ``K`` rows whose state keys :math:`\beta z(s_j)` are nearest to
-    row ``i``'s (``i`` among them); ``radius[i]``: the state distance of the nearest
-    row left out (``inf`` when none is). See :class:`NearestNeighborTransform`.
+    row ``i``'s (``i`` among them), nearest first; ``radius[i]``: the state distance of
+    the nearest row left out (``inf`` when none is). See
+    :class:`NearestNeighborTransform`. ``stages``: ``(width, radius)`` pairs, widths
+    8, 16, ... up to ``K`` (halving from ``K`` while at least ``max(k, 8)``), ``radius``
+    the state distance of the first row beyond the list's first ``width`` rows.
     """
 
     # Relative float64 rounding margin of the certificate: the distances compared are
     # sums of at most a few hundred squares, each correct to about 1e-16.
     _MARGIN = 1e-12
     _BUILD_BLOCK = 65536
+    # Rows of the first stage. Fewer settle too few queries near the data, and each
+    # stage costs a gather of its rows' keys.
+    _MIN_HEAD = 8
 
-    def __init__(self, keys: torch.Tensor, obs_dim: int, size: int) -> None:
+    def __init__(self, keys: torch.Tensor, obs_dim: int, size: int, k: int) -> None:
         from scipy.spatial import cKDTree
 
         n = keys.shape[0]
         self.keys = keys
         self.obs_dim = obs_dim
         states = keys[:, :obs_dim].cpu().numpy()
+        widths = [size]
+        while size < n and widths[0] // 2 >= max(k, self._MIN_HEAD):
+            widths.insert(0, widths[0] // 2)
         if size >= n:
             lists = np.broadcast_to(np.arange(n), (n, n))
-            radius = np.full(n, np.inf)
+            radii = np.full((n, 1), np.inf)
         else:
             from tqdm.auto import tqdm
 
             tree = cKDTree(states)
             lists = np.empty((n, size), dtype=np.int32)
-            radius = np.empty(n)
+            radii = np.empty((n, len(widths)))
             # In blocks, so that the float64 distances of all k + 1 neighbours of all N
             # rows never exist at once; workers=-1: one pass at build time, unlike queries.
             # A minute at N = 2M: the bar shows on terminals only (disable=None).
@@ -640,10 +658,18 @@ class _StateCandidates:
                     block = states[start : start + self._BUILD_BLOCK]
                     distance, index = tree.query(block, k=size + 1, workers=-1)
                     lists[start : start + block.shape[0]] = index[:, :size]
-                    radius[start : start + block.shape[0]] = distance[:, size]
+                    radii[start : start + block.shape[0]] = distance[:, widths]
                     bar.update(block.shape[0])
         self.lists = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32)).to(keys.device)
-        self.radius = torch.from_numpy(radius).to(keys.device)
+        self.stages = [
+            (width, torch.from_numpy(np.ascontiguousarray(radii[:, i])).to(keys.device))
+            for i, width in enumerate(widths)
+        ]
+
+    @property
+    def radius(self) -> torch.Tensor:
+        """The state distance of the nearest row off each whole list."""
+        return self.stages[-1][1]
 
     def search(self, queries: torch.Tensor, rows: torch.Tensor, k: int, backend):
         """The ``k`` nearest keys of each query, through the lists where certified.
@@ -654,21 +680,30 @@ class _StateCandidates:
         """
         own_state = self.keys[rows, : self.obs_dim]
         # radius 0: the row's state repeats more than K times, nothing can be certified.
-        radius = self.radius[rows]
-        eligible = (radius > 0) & (queries[:, : self.obs_dim] == own_state).all(-1)
+        eligible = (self.radius[rows] > 0) & (queries[:, : self.obs_dim] == own_state).all(-1)
         if not bool(eligible.any()):
             return backend.search(queries, k)
-        lists = self.lists[rows].long()
-        sq = (queries.unsqueeze(1) - self.keys[lists]).pow(2).sum(-1)
-        sq, order = sq.sort(dim=-1, stable=True)
-        index = lists.gather(-1, order)[:, :k]
-        distance = sq[:, :k].sqrt()
-        certified = eligible & (
-            distance[:, -1] * (1 + self._MARGIN) < radius * (1 - self._MARGIN)
-        )
-        if bool(certified.all()):
+        distance = torch.empty(queries.shape[0], k, dtype=queries.dtype, device=queries.device)
+        index = torch.empty(queries.shape[0], k, dtype=torch.int64, device=queries.device)
+        unsettled = torch.ones_like(eligible)
+        searched = unsettled.clone()  # the first stage bounds every query, eligible or not
+        for width, radius in self.stages:
+            sub = searched.nonzero().squeeze(-1)
+            lists = self.lists[rows[sub], :width].long()
+            sq = (queries[sub].unsqueeze(1) - self.keys[lists]).pow(2).sum(-1)
+            sq, order = sq.sort(dim=-1, stable=True)
+            distance[sub] = sq[:, :k].sqrt()
+            index[sub] = lists.gather(-1, order)[:, :k]
+            certified = eligible[sub] & (
+                distance[sub, -1] * (1 + self._MARGIN) < radius[rows[sub]] * (1 - self._MARGIN)
+            )
+            unsettled[sub[certified]] = False
+            searched = unsettled & eligible
+            if not bool(searched.any()):
+                break
+        if not bool(unsettled.any()):
             return distance, index
-        missing = (~certified).nonzero().squeeze(-1)
+        missing = unsettled.nonzero().squeeze(-1)
         full_d, full_i = backend.search(queries[missing], k, distance[missing, -1])
         distance[missing] = full_d.to(distance)
         index[missing] = full_i.to(index)
@@ -727,13 +762,18 @@ class _AdaptiveIndex:
     All are exact; they differ in cost by orders of magnitude depending on how far the
     queries lie from the data (the tree prunes near it; the scan costs about the same
     everywhere, less within a bound), and more threads pay only for long calls (scipy
-    starts its threads at every call). Each call takes the path whose running mean cost
-    per query is lowest. Another path is measured again on a whole call once its
-    estimate is ``_REFRESH`` times its cost ratio calls old, so that a change of regime
-    is seen while re-measuring wastes at most about 1/``_REFRESH`` of the search time
-    per path. (A few probe queries would be cheaper but misleading: at N = 1M, kd-tree
-    calls on groups of 4 queries cost up to 1.9 times as much per query as calls on
-    256.)
+    starts its threads at every call). Costs are kept per size of call (queries in
+    powers of two, :meth:`size_class`): the scan has a fixed cost per chunk, so a call
+    of 7 queries costs it nearly what one of 256 does, unlike the tree (measured in
+    training at N = 1M, M = 23, the queries the state candidates left: 7 queries cost
+    the scan 11 ms, the tree 2 ms). Each call takes the path whose running mean cost
+    per query in its size class is lowest; a class seen for the first time starts from
+    the nearest measured class's estimates. Another path is measured again on a whole
+    call once its estimate is ``_REFRESH`` times its cost ratio calls of that class
+    old, so that a change of regime is seen while re-measuring wastes at most about
+    1/``_REFRESH`` of the search time per path. (A few probe queries would be cheaper
+    but misleading: at N = 1M, kd-tree calls on groups of 4 queries cost up to 1.9
+    times as much per query as calls on 256.)
     """
 
     _REFRESH = 20
@@ -741,6 +781,8 @@ class _AdaptiveIndex:
     _DECAY = 0.8
     # The scan's cost is first measured at build time on a batch of dataset keys.
     _CALIBRATION = 256
+    # Calls of more queries than this share one size class.
+    _LARGEST_CLASS = 8
 
     def __init__(self, keys: torch.Tensor, workers: int, chunk_size: int, threads: int) -> None:
         self.tree = _KDTreeIndex(keys, workers)
@@ -753,20 +795,35 @@ class _AdaptiveIndex:
             self.paths[f"tree x{workers}"] = (self.tree, workers)
         if threads != 1:
             self.paths[f"scan x{threads}"] = (self.scan, threads)
-        self.cost = dict.fromkeys(self.paths, 0.0)
-        self.age = dict.fromkeys(self.paths, 0)
+        # Per size class: each path's cost per query, and calls since it was measured.
+        self.cost: dict[int, dict[str, float]] = {}
+        self.age: dict[int, dict[str, int]] = {}
         calibration = keys[: self._CALIBRATION]
         self.scan.search(calibration, 1)  # untimed: the first call pays for allocation
         for name in self.paths:
             if name.startswith("scan"):
                 self._run(name, calibration, 1, None, refresh=True)
 
+    @classmethod
+    def size_class(cls, queries: int) -> int:
+        """``ceil(log2(queries))``, at most ``_LARGEST_CLASS``."""
+        return min(max(queries - 1, 0).bit_length(), cls._LARGEST_CLASS)
+
+    def _class_costs(self, size_class: int) -> tuple[dict[str, float], dict[str, int]]:
+        if size_class not in self.cost:
+            nearest = min(self.cost, key=lambda c: abs(c - size_class), default=None)
+            start = self.cost[nearest] if nearest is not None else dict.fromkeys(self.paths, 0.0)
+            self.cost[size_class] = dict(start)
+            self.age[size_class] = dict.fromkeys(self.paths, 0)
+        return self.cost[size_class], self.age[size_class]
+
     def search(
         self, keys: torch.Tensor, k: int, bound: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        best = min(self.cost, key=self.cost.get)
-        for name, age in self.age.items():
-            if age >= self._REFRESH * self.cost[name] / max(self.cost[best], 1e-12):
+        cost, age = self._class_costs(self.size_class(keys.shape[0]))
+        best = min(cost, key=cost.get)
+        for name, calls in age.items():
+            if calls >= self._REFRESH * cost[name] / max(cost[best], 1e-12):
                 return self._run(name, keys, k, bound, refresh=True)
         return self._run(best, keys, k, bound, refresh=False)
 
@@ -775,17 +832,16 @@ class _AdaptiveIndex:
         start = time.perf_counter()
         if backend is self.tree:
             result = self.tree.search(keys, k, bound, workers=threads)
-            count = keys.shape[0]
         else:
             result = self.scan.search(keys, k, bound, threads=threads)
-            # A scan has a fixed cost per chunk: small batches are charged as 32 queries.
-            count = max(keys.shape[0], 32)
-        cost = (time.perf_counter() - start) / max(count, 1)
-        past = self.cost[name]
-        self.cost[name] = (
-            cost if refresh or past == 0.0 else self._DECAY * past + (1 - self._DECAY) * cost
+        cost, age = self._class_costs(self.size_class(keys.shape[0]))
+        measured = (time.perf_counter() - start) / max(keys.shape[0], 1)
+        past = cost[name]
+        cost[name] = (
+            measured if refresh or past == 0.0 else self._DECAY * past + (1 - self._DECAY) * measured
         )
-        self.age = {other: 0 if other == name else age + 1 for other, age in self.age.items()}
+        for other in age:
+            age[other] = 0 if other == name else age[other] + 1
         return result
 
 

@@ -102,7 +102,7 @@ def make_prdc_loss(
     kdtree_workers: int = 1,
     torch_threads: int = 1,
     chunk_size: int | None = None,
-    state_candidates: int = 16,
+    state_candidates: int = 32,
     policy_noise: float = 0.2,
     noise_clip: float = 0.5,
     loss_function: str = "l2",

@@ -128,7 +128,8 @@ def adaptive_transform(monkeypatch, tree_cost, scan_cost):
     transform.build(as_td(obs, act))
     index = transform._index
     assert isinstance(index, _AdaptiveIndex)
-    index.cost = {"tree": tree_cost, "scan": scan_cost}
+    index.cost = {index.size_class(64): {"tree": tree_cost, "scan": scan_cost}}
+    index.age = {index.size_class(64): {"tree": 0, "scan": 0}}
     used = {"tree": [], "scan": []}
     for part in ("tree", "scan"):
         search = getattr(index, part).search
@@ -173,14 +174,14 @@ def test_auto_cpu_index_tries_each_thread_count_once_then_keeps_the_cheapest(mon
         beta=2.0, normalizer=dataset_normalizer(obs), kdtree_workers=2, torch_threads=2
     ).build(as_td(obs, act))
     index = transform._index
-    assert set(index.cost) == {"tree", "tree x2", "scan", "scan x2"}
+    assert set(index.cost[index.size_class(256)]) == {"tree", "tree x2", "scan", "scan x2"}
     taken = []
     run = index._run
     monkeypatch.setattr(index, "_run", lambda name, *a, **kw: taken.append(name) or run(name, *a, **kw))
     transform.query(obs[:64], act[:64])
     transform.query(obs[:64], act[:64])
     assert taken == ["tree", "tree x2"]  # the scans were measured at build time
-    index.cost = {"tree": 1e-6, "tree x2": 2e-6, "scan": 1e-3, "scan x2": 1e-3}
+    index.cost[index.size_class(64)] = {"tree": 1e-6, "tree x2": 2e-6, "scan": 1e-3, "scan x2": 1e-3}
     transform.query(obs[:64], act[:64])
     assert taken[-1] == "tree"
 
@@ -189,10 +190,41 @@ def test_auto_cpu_index_measures_both_costs():
     obs, act = trajectory_data(2000, 5, 3, seed=3)
     transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
     transform.build(as_td(obs, act))
-    assert transform._index.cost["scan"] > 0  # calibrated at build time
-    assert transform._index.cost["tree"] == 0
+    index = transform._index
+    assert index.cost[index.size_class(256)]["scan"] > 0  # calibrated at build time
+    assert index.cost[index.size_class(256)]["tree"] == 0
     transform.query(obs[:64], act[:64])
-    assert transform._index.cost["tree"] > 0
+    assert index.cost[index.size_class(64)]["tree"] > 0
+
+
+def test_auto_cpu_index_keeps_costs_per_call_size():
+    # A scan's cost is mostly per chunk: its cost per query on a call of 4 queries says
+    # nothing of one on 256 (in training, 7 queries cost the scan 11 ms, the tree 2).
+    obs, act = trajectory_data(2000, 5, 3, seed=3)
+    transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
+    transform.build(as_td(obs, act))
+    index = transform._index
+    small, large = index.size_class(4), index.size_class(256)
+    index.cost = {small: {"tree": 1e-5, "scan": 1e-3}, large: {"tree": 1e-3, "scan": 1e-5}}
+    index.age = {small: {"tree": 0, "scan": 0}, large: {"tree": 0, "scan": 0}}
+    taken = []
+    run = index._run
+    index._run = lambda name, *a, **kw: taken.append(name) or run(name, *a, **kw)
+    transform.query(obs[:4], act[:4])
+    transform.query(obs[:256], act[:256])
+    assert taken == ["tree", "scan"]
+
+
+def test_auto_cpu_index_starts_a_new_call_size_from_the_nearest_measured_one():
+    obs, act = trajectory_data(2000, 5, 3, seed=3)
+    transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
+    transform.build(as_td(obs, act))
+    index = transform._index
+    index.cost = {index.size_class(4): {"tree": 1e-5, "scan": 1e-3}}
+    index.age = {index.size_class(4): {"tree": 0, "scan": 0}}
+    index._class_costs(index.size_class(16))
+    assert index.cost[index.size_class(16)] == {"tree": 1e-5, "scan": 1e-3}
+    assert [index.size_class(n) for n in (1, 2, 3, 4, 5, 256, 10**6)] == [0, 1, 2, 2, 3, 8, 8]
 
 
 def test_torch_backend_restores_the_callers_thread_count():
@@ -213,7 +245,9 @@ def test_auto_scan_within_the_list_bound_skips_far_chunks_and_stays_exact(k, mon
         beta=2.0, normalizer=dataset_normalizer(obs), k=k, state_candidates=8, chunk_size=128
     ).build(as_td(obs, act))
     index = transform._index
-    index.cost = {"tree": 1.0, "scan": 1e-9}  # every search to the scan
+    # Every search to the scan, whatever its size.
+    index.cost = {c: {"tree": 1.0, "scan": 1e-9} for c in range(index._LARGEST_CLASS + 1)}
+    index.age = {c: {"tree": 0, "scan": 0} for c in range(index._LARGEST_CLASS + 1)}
     scanned = []
     scan_near = index.scan._scan_near
     monkeypatch.setattr(index.scan, "_scan_near", lambda *a: scanned.append(scan_near(*a)) or scanned[-1])
@@ -378,9 +412,10 @@ def shortcut_pair(obs, act, size, k=1, k_mode="kth", backend="kdtree"):
 @pytest.mark.parametrize("backend", ["kdtree", "torch"])
 @pytest.mark.parametrize("k,k_mode", [(1, "kth"), (3, "kth"), (3, "mean")])
 @pytest.mark.parametrize("noise", [0.02, 0.3, 2.0])
-def test_state_candidates_return_the_backends_neighbours(backend, k, k_mode, noise):
+@pytest.mark.parametrize("size", [8, 32])  # one stage; stages of 8, 16 and 32 rows
+def test_state_candidates_return_the_backends_neighbours(backend, k, k_mode, noise, size):
     obs, act = trajectory_data(2000, 4, 2, seed=3)
-    plain, shortcut = shortcut_pair(obs, act, 8, k, k_mode, backend)
+    plain, shortcut = shortcut_pair(obs, act, size, k, k_mode, backend)
     rows = torch.arange(0, 2000, 5)
     g = torch.Generator().manual_seed(5)
     q_act = (act[rows] + noise * torch.randn(rows.shape[0], 2, generator=g)).clamp(-1, 1)
@@ -412,6 +447,22 @@ def test_state_candidates_fall_back_when_the_neighbour_is_off_the_list():
     query = (obs[:1], torch.tensor([[1.0]]), torch.tensor([0]))
     assert plain.query(*query[:2])["index"].tolist() == [3]
     assert shortcut.query(*query)["index"].tolist() == [3]
+
+
+def test_state_candidates_whole_list_settles_what_its_first_stage_cannot():
+    # Rows 0-15 have nearby states, rows 16-19 far ones. Row 15, the only one of the
+    # near rows with action +1, is 16th on row 0's list: past the first stage (8 rows,
+    # certified by row 8's state distance), within the whole list (certified by row
+    # 16's, far away).
+    obs = torch.cat([torch.arange(16) * 0.01, 5.0 + torch.arange(4.0)]).unsqueeze(-1)
+    act = torch.full((20, 1), -1.0)
+    act[15] = 1.0
+    _, shortcut = shortcut_pair(obs, act, 16)
+    assert [width for width, _ in shortcut._shortcut.stages] == [8, 16]
+    calls = count_backend_queries(shortcut)
+    got = shortcut.query(obs[:1], torch.tensor([[1.0]]), torch.tensor([0]))
+    assert got["index"].tolist() == [15]
+    assert calls == []
 
 
 def test_state_candidates_search_in_full_when_the_index_names_another_state():
