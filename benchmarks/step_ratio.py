@@ -139,6 +139,9 @@ def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regime
     td3 = Arm("td3bc", data, normalizer, networks, "td3bc")
     kd = Arm("prdc kdtree sc=32", data, normalizer, networks, "prdc", backend="kdtree")
     auto = Arm("prdc auto sc=32", data, normalizer, networks, "prdc")
+    # Its own index: searches timed on the overlap thread, under contention, would
+    # otherwise feed the default arm's cost tables.
+    auto_ovl = Arm("prdc auto sc=32 ovl", data, normalizer, networks, "prdc")
     auto2 = Arm("prdc auto sc=32 all cores", data, normalizer, networks, "prdc", all_cores=True)
     auto16 = Arm("prdc auto sc=16", data, normalizer, networks, "prdc", state_candidates=16)
     th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch",
@@ -147,12 +150,12 @@ def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regime
     configs = [
         ("kdtree sc=32", kd, False, REGIMES),
         ("auto sc=32 (default)", auto, False, REGIMES),
-        ("auto sc=32 ovl=T", auto, True, REGIMES),
+        ("auto sc=32 ovl=T", auto_ovl, True, REGIMES),
         ("auto sc=32 all cores", auto2, False, REGIMES),
         ("auto sc=16", auto16, False, REGIMES),
         ("torch", th, False, torch_regimes),
     ]
-    arms = (td3, kd, auto, auto2, auto16, th)
+    arms = (td3, kd, auto, auto_ovl, auto2, auto16, th)
     td3.run(20)
     for arm in arms[1:]:
         arm.set_regime("near")
