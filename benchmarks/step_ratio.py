@@ -37,9 +37,11 @@ hook bookkeeping (``official_loop.py`` times the trainer itself). ``torch.set_nu
     ``kdtree``; ``auto`` (default), with the search overlapping the critic step or
     not, and on all cores (``kdtree_workers=torch_threads=-1``); ``auto`` with
     ``state_candidates=16``; ``torch`` without lists (near and far only: it costs the
-    same everywhere).
+    same everywhere); each has its own index. ``--default-only`` keeps TD3+BC and the
+    default, so that more repetitions (``--reps``) fit in the same time.
 
-Run: ``python benchmarks/step_ratio.py [--quick]``.
+Run: ``python benchmarks/step_ratio.py [--quick] [--skip-training] [--default-only]
+[--reps N]``.
 """
 
 from __future__ import annotations
@@ -135,27 +137,32 @@ def training_run(data, normalizer, networks, segments: int, seg_steps: int):
     return rows, totals
 
 
-def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regimes):
+def regimes_run(data, normalizer, networks, reps: int, steps: dict, torch_regimes,
+                default_only: bool = False):
     td3 = Arm("td3bc", data, normalizer, networks, "td3bc")
-    kd = Arm("prdc kdtree sc=32", data, normalizer, networks, "prdc", backend="kdtree")
-    auto = Arm("prdc auto sc=32", data, normalizer, networks, "prdc")
-    # Its own index: searches timed on the overlap thread, under contention, would
-    # otherwise feed the default arm's cost tables.
-    auto_ovl = Arm("prdc auto sc=32 ovl", data, normalizer, networks, "prdc")
-    auto2 = Arm("prdc auto sc=32 all cores", data, normalizer, networks, "prdc", all_cores=True)
-    auto16 = Arm("prdc auto sc=16", data, normalizer, networks, "prdc", state_candidates=16)
-    th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch",
-             state_candidates=0)
+    default = ("auto sc=32 (default)", Arm("prdc auto sc=32", data, normalizer, networks, "prdc"),
+               False, REGIMES)
     # (label, arm, overlap, regimes)
-    configs = [
-        ("kdtree sc=32", kd, False, REGIMES),
-        ("auto sc=32 (default)", auto, False, REGIMES),
-        ("auto sc=32 ovl=T", auto_ovl, True, REGIMES),
-        ("auto sc=32 all cores", auto2, False, REGIMES),
-        ("auto sc=16", auto16, False, REGIMES),
-        ("torch", th, False, torch_regimes),
-    ]
-    arms = (td3, kd, auto, auto_ovl, auto2, auto16, th)
+    configs = [default]
+    if not default_only:
+        kd = Arm("prdc kdtree sc=32", data, normalizer, networks, "prdc", backend="kdtree")
+        # Its own index: searches timed on the overlap thread, under contention, would
+        # otherwise feed the default arm's cost tables.
+        auto_ovl = Arm("prdc auto sc=32 ovl", data, normalizer, networks, "prdc")
+        auto2 = Arm("prdc auto sc=32 all cores", data, normalizer, networks, "prdc",
+                    all_cores=True)
+        auto16 = Arm("prdc auto sc=16", data, normalizer, networks, "prdc", state_candidates=16)
+        th = Arm("prdc torch", data, normalizer, networks, "prdc", backend="torch",
+                 state_candidates=0)
+        configs = [
+            ("kdtree sc=32", kd, False, REGIMES),
+            default,
+            ("auto sc=32 ovl=T", auto_ovl, True, REGIMES),
+            ("auto sc=32 all cores", auto2, False, REGIMES),
+            ("auto sc=16", auto16, False, REGIMES),
+            ("torch", th, False, torch_regimes),
+        ]
+    arms = (td3, *(arm for _, arm, _, _ in configs))
     td3.run(20)
     for arm in arms[1:]:
         arm.set_regime("near")
@@ -205,6 +212,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="small sizes, < 1 min")
     parser.add_argument("--skip-training", action="store_true", help="only the regimes (b)")
     parser.add_argument("--skip-regimes", action="store_true", help="only the training run (a)")
+    parser.add_argument("--default-only", action="store_true",
+                        help="(b) with TD3+BC and the default configuration only")
+    parser.add_argument("--reps", type=int, help="repetitions of (b) (default: 3, quick 2)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.quick:
@@ -215,6 +225,8 @@ def main() -> None:
         n, segments, seg_steps, reps = 1_000_000, 12, 250, 3
         steps = {"td3bc": 100, "near": 100, "mid": 100, "far": 40}
         torch_regimes = ("near", "far")
+    if args.reps is not None:
+        reps = args.reps
     print(machine_line())
     print(f"N={n}, obs 17 + act 6 (M=23), batch {BATCH}, torch threads 1\n")
     data = synthetic_dataset(n, 17, 6)
@@ -234,7 +246,8 @@ def main() -> None:
 
     if not args.skip_regimes:
         print(f"(b) synthetic regimes: {reps} repetitions, steps per block {steps}")
-        rows, dist = regimes_run(data, normalizer, networks, reps, steps, torch_regimes)
+        rows, dist = regimes_run(data, normalizer, networks, reps, steps, torch_regimes,
+                                 args.default_only)
         print("ms/step (median) and PRDC/TD3+BC ratio (median of per-repetition ratios)")
         columns = ["config"] + [f"{r} {c}" for r in REGIMES for c in ("ms", "ratio")]
         print_table(rows, columns)

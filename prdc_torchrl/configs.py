@@ -101,8 +101,9 @@ class PRDCLossConfig(LossConfig):
     # Lists of each row's 32 nearest dataset states let most searches skip the backend,
     # exactly (NearestNeighborTransform); their distance also bounds the rest, which lets
     # auto's scan skip far chunks. N=1M, M=23, 256 queries near/mid, ms, interleaved in
-    # one run: 32 lists (tried 8, 16, then 32 rows) 0.83/3.22, 16 lists 1.16/7.14; the
-    # build takes about twice as long (22 against 10 s at 1M). 0 turns them off.
+    # one run: 32 lists (tried 8, 16, then 32 rows) 0.83/3.22, 16 lists at once (the
+    # previous default) 1.16/7.14. The build takes longer: 30 against 13 s at N=1M, M=23,
+    # 279 against 71 s at N=2M, M=37 (benchmarks/query_backends.py). 0 turns them off.
     state_candidates: int = 32
     policy_noise: float = 0.2
     noise_clip: float = 0.5
