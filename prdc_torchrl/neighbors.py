@@ -122,9 +122,9 @@ class NearestNeighborTransform(Transform):
       A search given an upper bound on each query's distance (the state candidates
       below give one) skips the chunks whose box is farther. Each search goes to the
       tree or to the scan, whichever has cost less per query over the recent
-      searches (measured wall time). Near the data that is the tree; far from it, the
-      scan (N = 1M, M = 23, one thread, 256 far queries with their bounds: 84 against
-      346 ms). Both are exact, so the choice changes the cost, not the neighbour,
+      searches of a similar size (measured wall time). Near the data that is the
+      tree; far from it, the scan (N = 1M, M = 23, one thread, 256 far queries with
+      their bounds: 84 against 346 ms). Both are exact, so the choice changes the cost, not the neighbour,
       except between keys at exactly equal distances.
 
     **State candidates** (``state_candidates=K > 0``) skip the search for queries whose
@@ -626,8 +626,8 @@ class _StateCandidates:
     # sums of at most a few hundred squares, each correct to about 1e-16.
     _MARGIN = 1e-12
     _BUILD_BLOCK = 65536
-    # Rows of the first stage. Fewer settle too few queries near the data, and each
-    # stage costs a gather of its rows' keys.
+    # Rows of the first stage: with 32 lists, stages of 8, 16, 32 rows took 0.83 ms
+    # near the data against 1.14 for 16, 32 (N = 1M, M = 23, 256 queries).
     _MIN_HEAD = 8
 
     def __init__(self, keys: torch.Tensor, obs_dim: int, size: int, k: int) -> None:
