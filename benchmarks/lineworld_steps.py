@@ -10,16 +10,16 @@ take on 2 workers at that cost (setup, evaluation and plots not included), for:
   ``prdc_torchrl.train.build_trainer``; one step is ``rb.sample(256)`` +
   ``stepper.step(trainer, batch)``, what the trainer runs per step minus its hooks.
   BEAR is timed past its warm start (the full objective), as in 9 of its 10k steps.
-- plain: the same updates written here in plain PyTorch at the same sizes
-  (``nn.Sequential`` networks, fused Adam, states normalised once in the buffer, as
-  the official codes do): TD3+BC and PRDC as in the official PRDC code (twin
-  critics, target-policy smoothing, an actor step every 2nd call, PRDC's neighbour
-  from ``scipy.spatial.cKDTree.query`` on ``(beta z(s), pi(s))``); BEAR-QL as in
-  :class:`prdc_torchrl.baselines.BEARLoss` (VAE step, ensemble critic step against
-  10 target-actor samples, actor step on the Lagrangian with 5 samples and the
-  Laplacian MMD, dual step, soft updates). It is a yardstick for the cost of the
-  computation without TorchRL's modules, not a product, and its numbers are not
-  checked against ours.
+- plain: the same updates in plain PyTorch at the same sizes, on
+  ``official_loop.OfficialReplayBuffer`` (states normalised once, as the official
+  codes do): TD3+BC and PRDC are ``official_loop.OfficialPRDC`` with 64-wide layers
+  and its KDTree search on one thread (``workers=1``: scipy's threads cost more than
+  a search of these 10k keys); BEAR-QL is written here as
+  :class:`prdc_torchrl.baselines.BEARLoss` computes it (VAE step, ensemble critic
+  step against 10 target-actor samples, actor step on the Lagrangian with 5 samples
+  and the Laplacian MMD, dual step, soft updates), with fused Adam. It is a
+  yardstick for the cost of the computation without TorchRL's modules, not a
+  product, and its numbers are not checked against ours.
 
 Blocks of steps of each arm are interleaved (order rotating), repeated; the table
 reports medians. ``torch.set_num_threads(1)``, as each reproduction worker runs.
@@ -34,13 +34,12 @@ import copy
 import tempfile
 import time
 
-import numpy as np
 import torch
 import torch.nn.functional as F
-from scipy.spatial import cKDTree
 from torch import nn
 
 from _common import BATCH, machine_line, median, print_table
+from official_loop import OfficialPRDC, OfficialReplayBuffer
 
 from prdc_torchrl.reproduce import LINEWORLD_OVERRIDES  # noqa: E402  (after _common: sys.path)
 from prdc_torchrl.train import build_trainer, compose_config  # noqa: E402
@@ -59,74 +58,12 @@ def mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:
     return nn.Sequential(*layers, nn.Linear(width, n_out))
 
 
-class PlainData:
-    """The dataset as tensors, states normalised once; uniform sampling with replacement."""
-
-    def __init__(self, data):
-        obs = data["observation"]
-        self.mean, self.std = obs.mean(0), obs.std(0).clamp_min(1e-3)
-        self.s = (obs - self.mean) / self.std
-        self.a = data["action"]
-        self.r = data["next", "reward"]
-        self.s2 = (data["next", "observation"] - self.mean) / self.std
-        self.nd = 1.0 - data["next", "terminated"].float()
-
-    def sample(self):
-        i = torch.randint(0, self.s.shape[0], (BATCH,))
-        return self.s[i], self.a[i], self.r[i], self.s2[i], self.nd[i]
-
-
-class PlainTD3BC:
-    """TD3+BC (``beta=None``) or PRDC (the neighbour from a cKDTree) in plain PyTorch."""
-
-    def __init__(self, data: PlainData, hidden, *, alpha=2.5, beta=None):
-        s_dim, a_dim = data.s.shape[-1], data.a.shape[-1]
-        self.data, self.alpha, self.beta = data, alpha, beta
-        self.actor = nn.Sequential(mlp(s_dim, a_dim, hidden), nn.Tanh())
-        self.q1, self.q2 = mlp(s_dim + a_dim, 1, hidden), mlp(s_dim + a_dim, 1, hidden)
-        self.actor_t, self.q1_t, self.q2_t = (copy.deepcopy(m) for m in (self.actor, self.q1, self.q2))
-        self.opt_a = torch.optim.Adam(self.actor.parameters(), 3e-4, fused=True)
-        self.opt_q = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], 3e-4, fused=True)
-        self.it = 0
-        if beta is not None:
-            self.tree = cKDTree(torch.cat([beta * data.s, data.a], -1).double().numpy())
-
-    def step(self):
-        self.it += 1
-        s, a, r, s2, nd = self.data.sample()
-        with torch.no_grad():
-            noise = (torch.randn_like(a) * 0.2).clamp(-0.5, 0.5)
-            a2 = (self.actor_t(s2) + noise).clamp(-1, 1)
-            x2 = torch.cat([s2, a2], -1)
-            y = r + 0.99 * nd * torch.min(self.q1_t(x2), self.q2_t(x2))
-        x = torch.cat([s, a], -1)
-        loss_q = F.mse_loss(self.q1(x), y) + F.mse_loss(self.q2(x), y)
-        self.opt_q.zero_grad(set_to_none=True)
-        loss_q.backward()
-        self.opt_q.step()
-        if self.it % 2:
-            return
-        pi = self.actor(s)
-        target = a
-        if self.beta is not None:
-            key = torch.cat([self.beta * s, pi.detach()], -1).double().numpy()
-            _, idx = self.tree.query(key, k=1)
-            target = self.data.a[torch.from_numpy(np.asarray(idx))]
-        q = self.q1(torch.cat([s, pi], -1))
-        lmbda = self.alpha / q.abs().mean().detach()
-        loss_a = -lmbda * q.mean() + F.mse_loss(pi, target)
-        self.opt_a.zero_grad(set_to_none=True)
-        loss_a.backward()
-        self.opt_a.step()
-        soft_update((self.actor, self.actor_t), (self.q1, self.q1_t), (self.q2, self.q2_t))
-
-
 class PlainBEAR:
     """BEAR-QL's update (past its warm start) in plain PyTorch."""
 
-    def __init__(self, data: PlainData, hidden, vae_hidden):
-        s_dim, a_dim = data.s.shape[-1], data.a.shape[-1]
-        self.data, self.latent = data, 2 * a_dim
+    def __init__(self, buffer: OfficialReplayBuffer, hidden, vae_hidden):
+        s_dim, a_dim = buffer.state.shape[-1], buffer.action.shape[-1]
+        self.buffer, self.latent = buffer, 2 * a_dim
         self.actor = mlp(s_dim, 2 * a_dim, hidden)  # loc and pre-softplus scale
         self.qs = [mlp(s_dim + a_dim, 1, hidden) for _ in range(2)]
         self.actor_t, self.qs_t = copy.deepcopy(self.actor), copy.deepcopy(self.qs)
@@ -153,7 +90,7 @@ class PlainBEAR:
         return (mean_kernel(x, x) + mean_kernel(y, y) - 2 * mean_kernel(x, y) + 1e-6).sqrt()
 
     def step(self):
-        s, a, r, s2, nd = self.data.sample()
+        s, a, s2, r, nd = self.buffer.sample(BATCH)
         mean, log_std = self.enc(torch.cat([s, a], -1)).chunk(2, -1)
         std = log_std.clamp(-4, 15).exp()
         recon = torch.tanh(self.dec(torch.cat([s, mean + std * torch.randn_like(std)], -1)))
@@ -227,16 +164,19 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         ours = {alg: Ours(alg, f"{tmp}/{alg}") for alg in ("td3bc", "prdc", "bear")}
         # Every method's buffer holds the same dataset; any one serves the plain arms.
-        buffer = ours["td3bc"].trainer.dataset_buffer
-        data = PlainData(buffer.storage[0 : len(buffer)])
-        hidden = (64, 64)
+        dataset = ours["td3bc"].trainer.dataset_buffer
+        buffer = OfficialReplayBuffer(dataset.storage[0 : len(dataset)], "cpu")
+        buffer.normalize_states()
+        dims = buffer.state.shape[-1], buffer.action.shape[-1]
+        td3bc = OfficialPRDC(buffer, *dims, search=False, width=64)
+        prdc = OfficialPRDC(buffer, *dims, beta=2.0, width=64, workers=1)
         arms = {
             ("td3bc", "ours"): ours["td3bc"].step,
             ("prdc", "ours"): ours["prdc"].step,
             ("bear", "ours"): ours["bear"].step,
-            ("td3bc", "plain"): PlainTD3BC(data, hidden).step,
-            ("prdc", "plain"): PlainTD3BC(data, hidden, beta=2.0).step,
-            ("bear", "plain"): PlainBEAR(data, hidden, hidden).step,
+            ("td3bc", "plain"): lambda: td3bc.train(buffer),
+            ("prdc", "plain"): lambda: prdc.train(buffer),
+            ("bear", "plain"): PlainBEAR(buffer, (64, 64), (64, 64)).step,
         }
         names = list(arms)
         for step in arms.values():

@@ -66,11 +66,11 @@ from prdc_torchrl.pipeline import make_trainer
 
 # ----------------------------------------------------------------- the official loop
 class Actor(nn.Module):
-    def __init__(self, state_dim, action_dim, max_action):
+    def __init__(self, state_dim, action_dim, max_action, width=256):
         super().__init__()
-        self.l1 = nn.Linear(state_dim, 256)
-        self.l2 = nn.Linear(256, 256)
-        self.l3 = nn.Linear(256, action_dim)
+        self.l1 = nn.Linear(state_dim, width)
+        self.l2 = nn.Linear(width, width)
+        self.l3 = nn.Linear(width, action_dim)
         self.max_action = max_action
 
     def forward(self, state):
@@ -80,14 +80,14 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    def __init__(self, state_dim, action_dim):
+    def __init__(self, state_dim, action_dim, width=256):
         super().__init__()
-        self.l1 = nn.Linear(state_dim + action_dim, 256)
-        self.l2 = nn.Linear(256, 256)
-        self.l3 = nn.Linear(256, 1)
-        self.l4 = nn.Linear(state_dim + action_dim, 256)
-        self.l5 = nn.Linear(256, 256)
-        self.l6 = nn.Linear(256, 1)
+        self.l1 = nn.Linear(state_dim + action_dim, width)
+        self.l2 = nn.Linear(width, width)
+        self.l3 = nn.Linear(width, 1)
+        self.l4 = nn.Linear(state_dim + action_dim, width)
+        self.l5 = nn.Linear(width, width)
+        self.l6 = nn.Linear(width, 1)
 
     def forward(self, state, action):
         sa = torch.cat([state, action], 1)
@@ -133,12 +133,13 @@ class OfficialReplayBuffer:
 class OfficialPRDC:
     def __init__(self, replay_buffer, state_dim, action_dim, *, device="cpu", beta=BETA,
                  alpha=ALPHA, k=1, discount=0.99, tau=0.005, policy_noise=0.2,
-                 noise_clip=0.5, policy_freq=2, max_action=1.0, search=True):
+                 noise_clip=0.5, policy_freq=2, max_action=1.0, search=True, width=256,
+                 workers=-1):
         self.device = device
-        self.actor = Actor(state_dim, action_dim, max_action).to(device)
+        self.actor = Actor(state_dim, action_dim, max_action, width).to(device)
         self.actor_target = copy.deepcopy(self.actor)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=3e-4)
-        self.critic = Critic(state_dim, action_dim).to(device)
+        self.critic = Critic(state_dim, action_dim, width).to(device)
         self.critic_target = copy.deepcopy(self.critic)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=3e-4)
         self.max_action, self.discount, self.tau = max_action, discount, tau
@@ -146,6 +147,7 @@ class OfficialPRDC:
         self.alpha, self.beta, self.k = alpha, beta, k
         self.action_dim = action_dim
         self.total_it = 0
+        self.workers = workers  # the official code's: -1, all cores
         self.search = search  # False: TD3+BC (the BC target is the batch's action)
         if search:
             self.data = np.hstack([beta * replay_buffer.state, replay_buffer.action])
@@ -191,7 +193,7 @@ class OfficialPRDC:
             lmbda = self.alpha / q.abs().mean().detach()
             if self.search:
                 key = torch.cat([self.beta * state, pi], dim=1).detach().cpu().numpy()
-                _, idx = self.kd_tree.query(key, k=[self.k], workers=-1)
+                _, idx = self.kd_tree.query(key, k=[self.k], workers=self.workers)
                 nearest = torch.from_numpy(
                     self.data[idx[:, -1]][:, -self.action_dim:]).float().to(self.device)
             else:
