@@ -121,6 +121,12 @@ def test_kdtree_and_torch_agree_on_trajectory_data():
     torch.testing.assert_close(a["distance"], b["distance"])
 
 
+def set_costs(index, costs):
+    """Hands ``_AdaptiveIndex`` its per-size-class costs per query, all just measured."""
+    index.cost = {c: dict(paths) for c, paths in costs.items()}
+    index.age = {c: dict.fromkeys(paths, 0) for c, paths in costs.items()}
+
+
 def adaptive_transform(monkeypatch, tree_cost, scan_cost):
     """An "auto" CPU index whose measured costs per query are set by hand."""
     obs, act = trajectory_data(2000, 5, 3, seed=3)
@@ -128,8 +134,7 @@ def adaptive_transform(monkeypatch, tree_cost, scan_cost):
     transform.build(as_td(obs, act))
     index = transform._index
     assert isinstance(index, _AdaptiveIndex)
-    index.cost = {index.size_class(64): {"tree": tree_cost, "scan": scan_cost}}
-    index.age = {index.size_class(64): {"tree": 0, "scan": 0}}
+    set_costs(index, {index.size_class(64): {"tree": tree_cost, "scan": scan_cost}})
     used = {"tree": [], "scan": []}
     for part in ("tree", "scan"):
         search = getattr(index, part).search
@@ -205,8 +210,7 @@ def test_auto_cpu_index_keeps_costs_per_call_size():
     transform.build(as_td(obs, act))
     index = transform._index
     small, large = index.size_class(4), index.size_class(256)
-    index.cost = {small: {"tree": 1e-5, "scan": 1e-3}, large: {"tree": 1e-3, "scan": 1e-5}}
-    index.age = {small: {"tree": 0, "scan": 0}, large: {"tree": 0, "scan": 0}}
+    set_costs(index, {small: {"tree": 1e-5, "scan": 1e-3}, large: {"tree": 1e-3, "scan": 1e-5}})
     taken = []
     run = index._run
     index._run = lambda name, *a, **kw: taken.append(name) or run(name, *a, **kw)
@@ -220,8 +224,7 @@ def test_auto_cpu_index_starts_a_new_call_size_from_the_nearest_measured_one():
     transform = NearestNeighborTransform(beta=2.0, normalizer=dataset_normalizer(obs))
     transform.build(as_td(obs, act))
     index = transform._index
-    index.cost = {index.size_class(4): {"tree": 1e-5, "scan": 1e-3}}
-    index.age = {index.size_class(4): {"tree": 0, "scan": 0}}
+    set_costs(index, {index.size_class(4): {"tree": 1e-5, "scan": 1e-3}})
     index._class_costs(index.size_class(16))
     assert index.cost[index.size_class(16)] == {"tree": 1e-5, "scan": 1e-3}
     assert [index.size_class(n) for n in (1, 2, 3, 4, 5, 256, 10**6)] == [0, 1, 2, 2, 3, 8, 8]
@@ -246,8 +249,7 @@ def test_auto_scan_within_the_list_bound_skips_far_chunks_and_stays_exact(k, mon
     ).build(as_td(obs, act))
     index = transform._index
     # Every search to the scan, whatever its size.
-    index.cost = {c: {"tree": 1.0, "scan": 1e-9} for c in range(index._LARGEST_CLASS + 1)}
-    index.age = {c: {"tree": 0, "scan": 0} for c in range(index._LARGEST_CLASS + 1)}
+    set_costs(index, {c: {"tree": 1.0, "scan": 1e-9} for c in range(index._LARGEST_CLASS + 1)})
     scanned = []
     scan_near = index.scan._scan_near
     monkeypatch.setattr(index.scan, "_scan_near", lambda *a: scanned.append(scan_near(*a)) or scanned[-1])
