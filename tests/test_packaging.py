@@ -109,3 +109,33 @@ def test_a_launcher_whose_plugin_is_missing_names_its_extra():
         pytest.skip("the ray extra is installed here")
     with pytest.raises(MissingExtraError, match=re.escape("pip install 'prdc_torchrl[ray]'")):
         train.check_overrides(["hydra/launcher=prdc_ray"])
+
+
+def test_ci_runs_exactly_the_readmes_test_command():
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    blocks = [b.split("```", 1)[0].strip() for b in readme.split("```bash\n")[1:]]
+    setup_and_run, setup_and_test = blocks[0], blocks[1]
+    ci = (root / ".ci" / "run").read_text().strip().splitlines()[-1]
+    assert ci == setup_and_test and setup_and_test.endswith("python -m pytest")
+    assert "-c constraints.txt" in ci and "torch==2.13.0" in setup_and_run and setup_and_run.endswith("prdc-train")
+
+
+def test_the_constraints_file_satisfies_the_declared_ranges():
+    """CI installs with ``-c constraints.txt``: each pinned version of a declared
+    dependency must lie in the range ``setup.cfg`` declares, or the two disagree."""
+    from packaging.requirements import Requirement
+
+    root = Path(__file__).resolve().parents[1]
+    config = configparser.ConfigParser()
+    config.read(root / "setup.cfg")
+    declared = [Requirement(line) for line in config["options"]["install_requires"].strip().splitlines()]
+    pins = {}
+    for line in (root / "constraints.txt").read_text().splitlines():
+        if line and not line.startswith("#"):
+            name, version = line.split("==")
+            pins[name.lower().replace("_", "-")] = version
+    for requirement in declared:
+        name = requirement.name.lower().replace("_", "-")
+        assert name in pins, f"{name} is declared but not pinned in constraints.txt"
+        assert requirement.specifier.contains(pins[name], prereleases=True), (requirement, pins[name])

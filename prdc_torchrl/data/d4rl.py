@@ -56,8 +56,9 @@ def environ(name: str, value: str | None) -> Iterator[None]:
 def _d4rl_replay():
     r"""The D4RL replay class of this module, its default root and its known ids.
 
-    Built on first use: importing ``torchrl.data.datasets`` takes about a second,
-    which the hdf5, minari and lineworld sources should not pay.
+    Built on first use: importing ``torchrl.data.datasets`` is slow (it loads
+    TorchRL's dataset modules), and the hdf5, minari and lineworld sources should
+    not pay for it.
     """
     with warnings.catch_warnings():
         # torchrl 0.15 deprecates its own weight updaters while importing

@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 from prdc_torchrl.experiments.results import collect_runs
-from prdc_torchrl.experiments.sweep import Job, data_note, data_overrides, run_overrides, timed_run
+from prdc_torchrl.experiments.sweep import STEP_COST, Job, data_note, data_overrides, run_overrides, timed_run
 
 __all__ = ["reproduce_distance"]
 
@@ -54,7 +54,7 @@ def reproduce_distance(
     common = run_overrides(steps, interval, episodes, "probes=[distance]")
     jobs = [
         Job(str(out), task, algorithm, seed, (*data_overrides(task, data), *common, *overrides),
-            cost=4.0 if algorithm == "cql" else 1.0)
+            cost=STEP_COST.get(algorithm, 1.0))
         for algorithm in ALGORITHMS for seed in range(seeds)
     ]
     _, minutes = timed_run(jobs, workers)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from prdc_torchrl.experiments.sweep import Job, timed_run
+from prdc_torchrl.experiments.sweep import STEP_COST, Job, timed_run
 
 __all__ = ["ALGORITHMS", "DATASETS", "LINEWORLD_OVERRIDES", "PAPER_TABLE", "make_jobs", "reproduce_lineworld"]
 
@@ -44,12 +44,6 @@ _STATE_GRID = torch.linspace(0.0, 101.0, 203).unsqueeze(-1)
 # - Phases measured in steps last the same fraction of the 10k-step run as of the
 #   official 1M: BEAR's MMD-only warm-up, SPOT's VAE pretraining and DOGE's distance
 #   training 10% (the official 100k of 1M).
-# Seconds per 10k-step job, measured in a full run of this experiment (2 workers, one
-# thread each): only their order matters, for scheduling.
-_JOB_SECONDS = {
-    "bear": 160.0, "cql": 150.0, "bcq": 100.0, "doge": 90.0, "iql": 80.0, "spot": 70.0,
-    "awac": 70.0, "prdc": 60.0, "td3bc": 52.0, "bc": 30.0,
-}
 _WIDE = "network.hidden=[64,64]"
 LINEWORLD_OVERRIDES = {
     "bc": [_WIDE],
@@ -84,7 +78,7 @@ def make_jobs(out, seeds, steps, episodes, datasets, algorithms, overrides) -> l
     return [
         Job(
             str(out), f"lineworld-{d}", a, s,
-            (*common, *LINEWORLD_OVERRIDES[a], *overrides), cost=_JOB_SECONDS[a],
+            (*common, *LINEWORLD_OVERRIDES[a], *overrides), cost=STEP_COST.get(a, 1.0),
             after=policy_actions,
         )
         for d in datasets for a in algorithms for s in range(seeds)

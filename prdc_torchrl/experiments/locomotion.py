@@ -21,7 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from prdc_torchrl.experiments.results import collect_runs, plot_curves, summarize
-from prdc_torchrl.experiments.sweep import Job, data_note, data_overrides, phase_overrides, run_overrides, timed_run
+from prdc_torchrl.experiments.sweep import STEP_COST, Job, data_note, data_overrides, phase_overrides, run_overrides, timed_run
 
 __all__ = ["ALGORITHMS", "PAPER", "TASKS", "reproduce_locomotion"]
 
@@ -40,9 +40,6 @@ PAPER = {
     "hopper-medium-expert-v2": dict(bc=52.5, bcq=81.8, bear=17.7, awac=55.8, cql=105.4, iql=91.5, td3bc=98.0, doge=102.7, spot=99.3, prdc=109.2),
     "walker2d-medium-expert-v2": dict(bc=107.5, bcq=109.5, bear=95.4, awac=74.5, cql=108.8, iql=109.6, td3bc=110.1, doge=110.4, spot=112.0, prdc=111.2),
 }
-# Measured step costs set the order of the jobs, the longest first (benchmarks/README.md).
-_COST = {"cql": 8.0, "bear": 4.0, "bcq": 3.0, "doge": 2.5, "spot": 2.0, "awac": 1.5, "iql": 1.5,
-         "prdc": 1.2, "td3bc": 1.0, "bc": 0.3}
 
 
 def make_jobs(out, *, data, tasks, algorithms, seeds, steps, episodes, overrides) -> list[Job]:
@@ -54,7 +51,7 @@ def make_jobs(out, *, data, tasks, algorithms, seeds, steps, episodes, overrides
         Job(str(out), task, algorithm, seed,
             (*data_overrides(task, data), *common,
              *phase_overrides(algorithm, steps, TASKS[task].total_steps), *overrides),
-            cost=_COST.get(algorithm, 1.0))
+            cost=STEP_COST.get(algorithm, 1.0))
         for task in tasks for algorithm in algorithms for seed in range(seeds)
     ]
 

@@ -21,7 +21,7 @@ from typing import Any
 from prdc_torchrl.errors import UsageError
 
 __all__ = [
-    "ExperimentError", "Job", "data_note", "data_overrides", "phase_overrides", "run_job", "run_jobs",
+    "STEP_COST", "ExperimentError", "Job", "data_note", "data_overrides", "phase_overrides", "run_job", "run_jobs",
     "run_overrides", "timed_run",
 ]
 
@@ -35,6 +35,15 @@ _PHASES = {
     "bear": ("optim.warmup_steps", "prdc_torchrl.config.bear:BEAROptimConfig", "warmup_steps"),
     "spot": ("optim.vae_steps", "prdc_torchrl.config.spot:SPOTOptimConfig", "vae_steps"),
     "doge": ("optim.distance_steps", "prdc_torchrl.config.doge:DOGEOptimConfig", "distance_steps"),
+}
+
+
+#: Each method's time per gradient step relative to TD3+BC's, as ``prdc-reproduce
+#: runtime`` measured them on hopper-medium (docs/runtime.md). Sweeps start their
+#: jobs longest first with these; only the order matters.
+STEP_COST = {
+    "cql": 17.0, "bear": 7.1, "bcq": 4.4, "prdc": 2.3, "awac": 2.3, "doge": 1.8,
+    "spot": 1.7, "iql": 1.35, "td3": 1.0, "td3bc": 1.0, "bc": 0.26,
 }
 
 

@@ -17,7 +17,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from prdc_torchrl.experiments.results import collect_runs
-from prdc_torchrl.experiments.sweep import Job, data_note, data_overrides, run_overrides, timed_run
+from prdc_torchrl.experiments.sweep import STEP_COST, Job, data_note, data_overrides, run_overrides, timed_run
 
 __all__ = ["reproduce_value_estimation"]
 
@@ -72,7 +72,7 @@ def reproduce_value_estimation(
     common = run_overrides(steps, interval, 10, "probes=[value]")
     jobs = [
         Job(str(out), task, algorithm, seed, (*data_overrides(task, data), *common, *overrides),
-            cost=1.2 if algorithm == "prdc" else 1.0)
+            cost=STEP_COST.get(algorithm, 1.0))
         for algorithm in ALGORITHMS for seed in range(seeds)
     ]
     _, minutes = timed_run(jobs, workers)

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -151,6 +152,17 @@ def test_a_misspelt_key_fails_before_anything_runs_with_the_close_names(tmp_path
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert result.stderr.startswith("error: 'loss.bta' is not a setting of loss (prdc). Close settings: beta")
     assert not (tmp_path / "run").exists()
+
+
+def test_hydra_full_error_shows_the_traceback_of_a_user_error(tmp_path):
+    env = {**os.environ, "HYDRA_FULL_ERROR": "1"}
+    result = subprocess.run(
+        [sys.executable, "-m", "prdc_torchrl.cli.train", "loss.bta=3", f"hydra.run.dir={tmp_path / 'run'}"],
+        capture_output=True, text=True, timeout=60, env=env,
+    )
+    assert result.returncode != 0
+    assert "Traceback" in result.stderr and "ConfigError" in result.stderr
+    assert "Close settings: beta" in result.stderr
 
 
 @pytest.mark.parametrize(("overrides", "message"), [
