@@ -105,7 +105,7 @@ def _tuned(algorithm: str) -> list[str]:
     """The tuned files of an algorithm, grouped by what they set, with their comments."""
     directory = CONFIG_DIR / "tuned" / algorithm
     if not directory.exists():
-        return ["No per-task values: its defaults on every task."]
+        return ["None: its defaults on every task."]
     groups: dict[tuple[str, str], list[str]] = defaultdict(list)
     for path in sorted(directory.rglob("[!_]*.yaml")):
         values, comments = _resolve(path, directory)
@@ -165,7 +165,8 @@ def markdown() -> str:
         overrides = (yaml.safe_load(path.read_text()) or {})
         for key, value in _flatten({k: v for k, v in overrides.items() if k != "defaults"}).items():
             lines.append(f"| `{key}` | `{_cell(value)}` | `conf/algorithm/{algorithm}.yaml` |")
-        lines += ["", f"Per task (`conf/tuned/{algorithm}/`):", "", *_tuned(algorithm), ""]
+        where = f" (`conf/tuned/{algorithm}/`)" if (CONFIG_DIR / "tuned" / algorithm).exists() else ""
+        lines += ["", f"Per task{where}:", "", *_tuned(algorithm), ""]
     lines.append(END)
     return "\n".join(lines) + "\n"
 
