@@ -32,6 +32,12 @@ from pathlib import Path  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _setup_cfg() -> configparser.ConfigParser:
+    setup = configparser.ConfigParser()
+    setup.read(ROOT / "setup.cfg")
+    return setup
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
     out = tmp_path_factory.mktemp("wheel")
@@ -71,17 +77,13 @@ def test_a_regular_install_finds_its_configs_and_runs_its_commands(wheel, tmp_pa
 
 
 def test_setup_cfg_lists_every_package_of_the_tree():
-    setup = configparser.ConfigParser()
-    setup.read(ROOT / "setup.cfg")
-    listed = set(setup["options"]["packages"].split())
+    listed = set(_setup_cfg()["options"]["packages"].split())
     found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "prdc_torchrl").rglob("__init__.py")}
     assert listed == found | {"prdc_torchrl.conf"}
 
 
 def test_no_dependency_is_pinned_exactly_but_the_adapters_robotics_version():
-    setup = configparser.ConfigParser()
-    setup.read(ROOT / "setup.cfg")
-    requirements = setup["options"]["install_requires"].split("\n")
+    requirements = _setup_cfg()["options"]["install_requires"].split("\n")
     assert [r for r in requirements if "==" in r] == []
 
 
@@ -112,11 +114,10 @@ def test_a_launcher_whose_plugin_is_missing_names_its_extra():
 
 
 def test_ci_runs_exactly_the_readmes_test_command():
-    root = Path(__file__).resolve().parents[1]
-    readme = (root / "README.md").read_text()
+    readme = (ROOT / "README.md").read_text()
     blocks = [b.split("```", 1)[0].strip() for b in readme.split("```bash\n")[1:]]
     setup_and_run, setup_and_test = blocks[0], blocks[1]
-    ci = (root / ".ci" / "run").read_text().strip().splitlines()[-1]
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
     assert ci == setup_and_test and setup_and_test.endswith("python -m pytest")
     assert "-c constraints.txt" in ci and "torch==2.13.0" in setup_and_run and setup_and_run.endswith("prdc-train")
 
@@ -125,17 +126,15 @@ def test_the_constraints_file_satisfies_the_declared_ranges():
     """CI installs with ``-c constraints.txt``: each pinned version of a declared
     dependency must lie in the range ``setup.cfg`` declares, or the two disagree."""
     from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
 
-    root = Path(__file__).resolve().parents[1]
-    config = configparser.ConfigParser()
-    config.read(root / "setup.cfg")
-    declared = [Requirement(line) for line in config["options"]["install_requires"].strip().splitlines()]
+    declared = [Requirement(line) for line in _setup_cfg()["options"]["install_requires"].strip().splitlines()]
     pins = {}
-    for line in (root / "constraints.txt").read_text().splitlines():
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
         if line and not line.startswith("#"):
             name, version = line.split("==")
-            pins[name.lower().replace("_", "-")] = version
+            pins[canonicalize_name(name)] = version
     for requirement in declared:
-        name = requirement.name.lower().replace("_", "-")
+        name = canonicalize_name(requirement.name)
         assert name in pins, f"{name} is declared but not pinned in constraints.txt"
         assert requirement.specifier.contains(pins[name], prereleases=True), (requirement, pins[name])

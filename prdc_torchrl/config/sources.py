@@ -102,16 +102,17 @@ def _cell(text) -> str:
 
 
 def _tuned(algorithm: str) -> list[str]:
-    """The tuned files of an algorithm, grouped by what they set, with their comments."""
+    """The heading and table of an algorithm's tuned files, grouped by what they set,
+    with their comments."""
     directory = CONFIG_DIR / "tuned" / algorithm
     if not directory.exists():
-        return ["None: its defaults on every task."]
+        return ["Per task:", "", "None: its defaults on every task."]
     groups: dict[tuple[str, str], list[str]] = defaultdict(list)
     for path in sorted(directory.rglob("[!_]*.yaml")):
         values, comments = _resolve(path, directory)
         setting = ", ".join(f"`{k}={v}`" for k, v in sorted(values.items()))
         groups[(setting, comments)].append(path.relative_to(directory).with_suffix("").as_posix())
-    lines = ["| tasks | values | source |", "| --- | --- | --- |"]
+    lines = [f"Per task (`conf/tuned/{algorithm}/`):", "", "| tasks | values | source |", "| --- | --- | --- |"]
     for (setting, comments), tasks in sorted(groups.items(), key=lambda item: item[1][0]):
         lines.append(f"| {', '.join(tasks)} | {_cell(setting)} | {_cell(comments)} |")
     return lines
@@ -165,8 +166,7 @@ def markdown() -> str:
         overrides = (yaml.safe_load(path.read_text()) or {})
         for key, value in _flatten({k: v for k, v in overrides.items() if k != "defaults"}).items():
             lines.append(f"| `{key}` | `{_cell(value)}` | `conf/algorithm/{algorithm}.yaml` |")
-        where = f" (`conf/tuned/{algorithm}/`)" if (CONFIG_DIR / "tuned" / algorithm).exists() else ""
-        lines += ["", f"Per task{where}:", "", *_tuned(algorithm), ""]
+        lines += ["", *_tuned(algorithm), ""]
     lines.append(END)
     return "\n".join(lines) + "\n"
 

@@ -21,7 +21,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from prdc_torchrl.experiments.results import collect_runs, plot_curves, summarize
-from prdc_torchrl.experiments.sweep import STEP_COST, Job, data_note, data_overrides, phase_overrides, run_overrides, timed_run
+from prdc_torchrl.experiments.sweep import (
+    STEP_COST, Job, data_note, data_overrides, phase_overrides, run_overrides, timed_run,
+)
 
 __all__ = ["ALGORITHMS", "PAPER", "TASKS", "reproduce_locomotion"]
 

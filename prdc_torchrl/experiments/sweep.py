@@ -40,7 +40,8 @@ _PHASES = {
 
 #: Each method's time per gradient step relative to TD3+BC's, as ``prdc-reproduce
 #: runtime`` measured them on hopper-medium (docs/runtime.md). Sweeps start their
-#: jobs longest first with these; only the order matters.
+#: jobs longest first with these; only the order matters. TD3 (not timed there) runs
+#: TD3+BC's networks and update without the BC term, so it gets TD3+BC's cost.
 STEP_COST = {
     "cql": 17.0, "bear": 7.1, "bcq": 4.4, "prdc": 2.3, "awac": 2.3, "doge": 1.8,
     "spot": 1.7, "iql": 1.35, "td3": 1.0, "td3bc": 1.0, "bc": 0.26,
