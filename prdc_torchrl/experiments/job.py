@@ -177,7 +177,8 @@ def build_trainer(cfg: DictConfig, run_dir: str | Path, algorithm: str) -> Offli
 
 
 def run_summary(trainer: OfflineTrainer) -> dict[str, Any]:
-    r"""The record of a finished run: what ran, the steps done, and the final score.
+    r"""The record of a run that returned: what ran, the steps done of ``total_steps``
+    (fewer when a signal stopped it), and the final score.
 
     ``final_score`` is the mean normalised score of the last
     :data:`FINAL_EVALUATIONS` evaluations (all of them when there are fewer), and
@@ -191,6 +192,8 @@ def run_summary(trainer: OfflineTrainer) -> dict[str, Any]:
     return {
         **trainer.record,
         "steps": trainer.collected_frames,
+        # Fewer steps than this: the run was stopped (a signal) and resume=true continues it.
+        "total_steps": trainer.total_frames,
         "final_score": score,
         "final_evaluations": {
             "count": len(tail),
@@ -262,6 +265,11 @@ def _report_end(cfg, trainer, summary, run_dir: Path, algorithm: str) -> None:
         plot(policy_function(acting_policy(trainer.loss_module)), str(run_dir / "policy.png"),
              title=f"{algorithm} on {summary['task']}")
         print(f"policy plot: {run_dir / 'policy.png'}")
+    if summary["steps"] < summary["total_steps"]:
+        print(
+            f"stopped at step {summary['steps']} of {summary['total_steps']}; the same command "
+            f"with resume=true continues the run from {run_dir / 'checkpoint'}"
+        )
     final = summary["final_evaluations"]
     if summary["final_score"] is None:
         print("no evaluation ran: trainer.eval_interval is longer than the run.")

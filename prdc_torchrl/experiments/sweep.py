@@ -3,9 +3,9 @@ r"""Running an experiment's jobs: ordinary ``prdc-train`` runs, in parallel work
 Each :class:`Job` is one run directory ``<out>/<task>/<algorithm>/seed_<seed>`` of
 ``prdc-train`` with the job's overrides (saved in ``.hydra/overrides.yaml``, where
 ``prdc-train`` keeps them, so that a tool can re-compose the config). A job whose
-directory already holds a summary of the same overrides is not run again, and one
-that holds only a checkpoint resumes: an interrupted experiment continues where it
-stopped.
+directory already holds a summary of all its steps with the same overrides is not
+run again, and one that holds a checkpoint of fewer steps (killed, or stopped by a
+signal) resumes: an interrupted experiment continues where it stopped.
 """
 
 from __future__ import annotations
@@ -139,9 +139,12 @@ def run_job(job: Job) -> dict:
     saved = run_dir / ".hydra" / "overrides.yaml"
     summary_path = run_dir / "summary.json"
     same = saved.exists() and list(OmegaConf.load(saved)) == overrides
-    if same and summary_path.exists() and job.after is None:
-        return {**json.loads(summary_path.read_text()), "seconds": 0.0, "reused": True}
-    resume = same and (run_dir / "checkpoint").exists() and not summary_path.exists()
+    summary = json.loads(summary_path.read_text()) if same and summary_path.exists() else None
+    # A run stopped by a signal also writes its summary: it is resumed, not reused.
+    finished = summary is not None and summary["steps"] >= compose_config(overrides).trainer.total_steps
+    if finished and job.after is None:
+        return {**summary, "seconds": 0.0, "reused": True}
+    resume = same and (run_dir / "checkpoint").exists() and not finished
     if not same and run_dir.exists():
         import shutil
 
@@ -150,13 +153,13 @@ def run_job(job: Job) -> dict:
     (run_dir / ".hydra").mkdir(exist_ok=True)
     OmegaConf.save(OmegaConf.create(overrides), saved)
     start = time.perf_counter()
-    reused = same and summary_path.exists()
+    reused = finished
     if reused:
         from prdc_torchrl.experiments.job import build_trainer
 
         cfg = compose_config([*overrides, "resume=true"])
         trainer = build_trainer(cfg, run_dir, job.algorithm)
-        trainer.summary = json.loads(summary_path.read_text())
+        trainer.summary = summary
     else:
         cfg = compose_config([*overrides, f"resume={str(resume).lower()}"])
         trainer = run(cfg, run_dir, job.algorithm)
@@ -202,6 +205,8 @@ def run_jobs(jobs: Sequence[Job], workers: int, describe: Callable[[dict], str] 
                       f"(traceback in {job.run_dir / 'error.log'})", flush=True)
                 continue
             results.append(result)
+            # An earlier attempt's traceback would say this job failed.
+            (job.run_dir / "error.log").unlink(missing_ok=True)
             what = describe(result) if describe is not None else _describe(result)
             reused = " (reused)" if result["reused"] else f" ({result['seconds']:.0f} s)"
             print(f"{where}: {what}{reused}", flush=True)

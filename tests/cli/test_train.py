@@ -102,10 +102,11 @@ def test_ctrl_c_stops_at_a_boundary_and_leaves_a_resumable_checkpoint(tmp_path):
         time.sleep(0.2)
     time.sleep(2.0)  # inside trainer.train(), under stop_on_signal
     process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=120)
+    stdout, stderr = process.communicate(timeout=120)
     assert process.returncode == 0, stderr[-3000:]
     steps = json.loads((run_dir / "summary.json").read_text())["steps"]
     assert 0 < steps < 1_000_000
+    assert f"stopped at step {steps} of 1000000; the same command with resume=true" in stdout
     resumed = prdc_train(f"trainer.total_steps={steps + 20}", "resume=true", *common, timeout=120)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert f"resumed at step {steps}" in resumed.stdout
