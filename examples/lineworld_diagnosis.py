@@ -47,22 +47,13 @@ ACTIONS = torch.linspace(-1.0, 1.0, 81)
 
 
 def load_run(run_dir: Path) -> tuple:
-    """The run's trainer restored from its checkpoint, with logging off, and its ``run.json``."""
-    from omegaconf import OmegaConf
+    """The PRDC run's trainer restored from its checkpoint, and its ``run.json``."""
+    from prdc_torchrl.experiments.job import restore_run
 
-    from prdc_torchrl.experiments.job import build_trainer, compose_config
-
-    saved = run_dir / ".hydra" / "overrides.yaml"
-    if not saved.is_file():
-        raise FileNotFoundError(
-            f"{run_dir} is not a run directory of prdc-train or prdc-reproduce: "
-            f"it has no {saved.relative_to(run_dir)}."
-        )
-    cfg = compose_config([*OmegaConf.load(saved), "logger=none", "resume=true"])
-    run = json.loads((run_dir / "run.json").read_text())
+    trainer, run = restore_run(run_dir)
     if run["algorithm"] != "prdc":
         raise ValueError(f"{run_dir} is a {run['algorithm']} run; the force field is PRDC's.")
-    return build_trainer(cfg, run_dir, run["algorithm"]), run
+    return trainer, run
 
 
 def force_field(loss, states: torch.Tensor) -> dict[str, torch.Tensor]:

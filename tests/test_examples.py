@@ -59,3 +59,27 @@ def test_diagnosis_reads_a_reproduction_run_and_plots_its_force_field(tmp_path, 
 def test_diagnosis_refuses_a_directory_that_is_not_a_run(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a run directory"):
         load("lineworld_diagnosis").main([str(tmp_path)])
+
+
+def test_policy_support_mse_is_per_action_dimension():
+    from types import SimpleNamespace
+
+    from tensordict.nn import TensorDictModule
+
+    zero_policy = TensorDictModule(lambda obs: torch.zeros(len(obs), 2), ["observation"], ["action"])
+    loss = SimpleNamespace(tensor_keys=SimpleNamespace(action="action"), vae_network=None)
+    action = torch.tensor([[1.0, -1.0], [0.5, 0.5]])
+    found = load("policy_support").support(loss, zero_policy, torch.zeros(2, 3), action, seed=0)
+    assert found == {"mse": pytest.approx((1 + 1 + 0.25 + 0.25) / 4)}
+
+
+def test_policy_support_reads_a_spot_run_and_scores_three_actions_with_its_vae(tmp_path, capsys):
+    from prdc_torchrl.experiments.lineworld import make_jobs
+    from prdc_torchrl.experiments.sweep import run_job
+
+    (job,) = make_jobs(tmp_path, 1, 20, 1, ("hard",), ("spot",), ("trainer.steps_per_batch=10",))
+    run_job(job)
+    (found,) = load("policy_support").main([str(tmp_path / "lineworld-hard" / "spot" / "seed_0"), "--states", "64"])
+    assert set(found) == {"mse", "neg_elbo_policy", "neg_elbo_dataset", "neg_elbo_uniform"}
+    assert all(math.isfinite(v) for v in found.values())
+    assert "spot on lineworld-hard, seed 0, step 20" in capsys.readouterr().out

@@ -30,7 +30,8 @@ from prdc_torchrl.errors import ConfigError, RunDirectoryError
 from prdc_torchrl.trainers import OfflineTrainer
 
 __all__ = [
-    "FINAL_EVALUATIONS", "acting_policy", "build_trainer", "compose_config", "run", "run_summary", "train",
+    "FINAL_EVALUATIONS", "acting_policy", "build_trainer", "compose_config", "restore_run", "run", "run_summary",
+    "train",
 ]
 
 #: The paper reports "the final ten evaluations" (Section 5.1).
@@ -174,6 +175,31 @@ def build_trainer(cfg: DictConfig, run_dir: str | Path, algorithm: str) -> Offli
         trainer.load_from_file(resume_from)
     trainer.setup_seconds = time.perf_counter() - start
     return trainer
+
+
+def restore_run(run_dir: str | Path) -> tuple[OfflineTrainer, dict[str, Any]]:
+    """A run's trainer restored from its directory's last checkpoint, with logging off.
+
+    Reads the overrides that ``prdc-train`` and ``prdc-reproduce`` both keep in
+    ``.hydra/overrides.yaml``; it rewrites ``run.json`` and ``evaluations.csv`` with
+    what they held at the checkpoint and writes nothing else.
+
+    Returns:
+        the trainer and the run's ``run.json`` record.
+
+    Raises:
+        FileNotFoundError: ``run_dir`` holds no overrides or no checkpoint.
+    """
+    run_dir = Path(run_dir)
+    saved = run_dir / ".hydra" / "overrides.yaml"
+    if not saved.is_file() or not (run_dir / "checkpoint").is_dir():
+        raise FileNotFoundError(
+            f"{run_dir} is not a run directory of prdc-train or prdc-reproduce with a "
+            f"checkpoint: it has no {saved.relative_to(run_dir)} or no checkpoint/."
+        )
+    record = json.loads((run_dir / "run.json").read_text())
+    cfg = compose_config([*OmegaConf.load(saved), "logger=none", "resume=true"])
+    return build_trainer(cfg, run_dir, record["algorithm"]), record
 
 
 def run_summary(trainer: OfflineTrainer) -> dict[str, Any]:
