@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from prdc_torchrl.experiments.results import collect_runs, plot_curves, summarize
+from prdc_torchrl.experiments.results import collect_runs, count, plot_curves, score_cell, summarize
 from prdc_torchrl.experiments.sweep import Job, data_note, data_overrides, run_overrides, timed_run
 
 __all__ = ["BETAS", "reproduce_beta"]
@@ -57,15 +57,14 @@ def reproduce_beta(
     for task in tasks:
         cells = []
         for beta in betas:
-            entry = summary.get((task, _label(beta)))
-            cells.append("-" if entry is None else f"{entry['mean']:.1f} ± {entry['std']:.1f}")
+            cells.append(score_cell(summary.get((task, _label(beta)))))
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
         plot_curves([r for r in runs if r.task == task], out / f"beta_{task.split('-')[0]}.png", by="label")
     report = (
         "\n".join(lines)
-        + f"\n\nEach cell: mean ± std over {seeds} seeds of the mean normalised score of the last 10 "
+        + f"\n\nEach cell: mean ± std over {count(seeds, 'seed')} of the mean normalised score of the last 10 "
         f"evaluations ({steps} gradient steps; the paper: 1M steps, 5 seeds). {data_note(data)} "
-        f"Wall time {minutes:.1f} min on {workers} workers.\n"
+        f"Wall time {minutes:.1f} min on {count(workers, 'worker')}.\n"
     )
     (out / "table.md").write_text(report)
     return report

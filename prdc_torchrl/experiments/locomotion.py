@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from prdc_torchrl.experiments.results import collect_runs, plot_curves, summarize
+from prdc_torchrl.experiments.results import collect_runs, count, plot_curves, score_cell, summarize
 from prdc_torchrl.experiments.sweep import (
     STEP_COST, Job, data_note, data_overrides, phase_overrides, run_overrides, timed_run,
 )
@@ -76,8 +76,7 @@ def table(runs, algorithms, tasks, random_scores) -> str:
     for task in tasks:
         cells = [f"{random_scores[task]:.1f}"]
         for algorithm in algorithms:
-            entry = summary.get((task, algorithm))
-            ours = "-" if entry is None else f"{entry['mean']:.1f} ± {entry['std']:.1f}"
+            ours = score_cell(summary.get((task, algorithm)))
             paper = PAPER.get(task, {}).get(algorithm)
             cells.append(ours if paper is None else f"{ours} / {paper:.1f}")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
@@ -108,11 +107,11 @@ def reproduce_locomotion(
     report = (
         f"{table(runs, algorithms, tasks, random_scores)}\n\n"
         "random: uniformly random actions, 10 episodes. "
-        f"Each other cell: ours, mean ± std over {seeds} seeds of the mean normalised score of the last "
+        f"Each other cell: ours, mean ± std over {count(seeds, 'seed')} of the mean normalised score of the last "
         f"10 evaluations ({steps} gradient steps, {episodes} episodes per evaluation, datasets of "
         f"{', '.join(map(str, transitions))} transitions) / the paper's Table 1 (1M steps, 5 seeds, "
         "the D4RL datasets). The runs here are far shorter than the paper's.\n"
-        f"{data_note(data)} Wall time {minutes:.1f} min on {workers} workers.\n"
+        f"{data_note(data)} Wall time {minutes:.1f} min on {count(workers, 'worker')}.\n"
     )
     (out / "table.md").write_text(report)
     plot_curves(runs, out / "curves.png")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from prdc_torchrl.trainers.evaluation import final_score
 
-__all__ = ["RunResult", "collect_runs", "summarize", "format_table", "plot_curves"]
+__all__ = ["RunResult", "collect_runs", "count", "format_table", "plot_curves", "score_cell", "summarize"]
 
 
 @dataclass
@@ -83,6 +83,21 @@ def summarize(runs: list[RunResult]) -> dict[tuple[str, str], dict[str, float]]:
         std = math.sqrt(sum((s - mean) ** 2 for s in scores) / len(scores))
         table[key] = {"mean": mean, "std": std, "seeds": len(group)}
     return table
+
+
+def score_cell(entry: dict[str, float] | None) -> str:
+    """A Markdown cell of :func:`summarize`'s entry: ``mean ± std``, or ``mean (1 seed)``
+    where one seed gives no spread, or ``-`` for no runs."""
+    if entry is None:
+        return "-"
+    if entry["seeds"] == 1:
+        return f"{entry['mean']:.1f} (1 seed)"
+    return f"{entry['mean']:.1f} ± {entry['std']:.1f}"
+
+
+def count(number: int, noun: str) -> str:
+    """``"1 seed"``, ``"2 seeds"``: for the lines under the tables."""
+    return f"{number} {noun}" if number == 1 else f"{number} {noun}s"
 
 
 def format_table(table: dict[tuple[str, str], dict[str, float]]) -> str:

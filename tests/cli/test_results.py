@@ -3,7 +3,7 @@
 import json
 
 from prdc_torchrl.cli.results import main
-from prdc_torchrl.experiments.results import collect_runs, format_table, summarize
+from prdc_torchrl.experiments.results import collect_runs, count, format_table, score_cell, summarize
 
 
 def write_run(root, seed, scores, task="t", algorithm="a"):
@@ -30,3 +30,10 @@ def test_results_cli_prints_the_table_and_says_when_there_is_nothing(tmp_path, c
     write_run(tmp_path, 0, [50.0])
     assert main([str(tmp_path)]) == 0
     assert "50.0 ± 0.0" in capsys.readouterr().out
+
+
+def test_one_seed_is_shown_as_one_seed_not_as_a_spread_of_zero():
+    assert score_cell({"mean": 45.25, "std": 0.0, "seeds": 1}) == "45.2 (1 seed)"
+    assert score_cell({"mean": 45.25, "std": 3.04, "seeds": 3}) == "45.2 ± 3.0"
+    assert score_cell(None) == "-"
+    assert (count(1, "seed"), count(2, "worker")) == ("1 seed", "2 workers")
