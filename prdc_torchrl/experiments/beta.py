@@ -59,7 +59,8 @@ def reproduce_beta(
         for beta in betas:
             cells.append(score_cell(summary.get((task, _label(beta)))))
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
-        plot_curves([r for r in runs if r.task == task], out / f"beta_{task.split('-')[0]}.png", by="label")
+        plot_curves([r for r in runs if r.task == task], out / f"beta_{task.split('-')[0]}.png", by="label",
+                    order=[_label(beta) for beta in betas])
     report = (
         "\n".join(lines)
         + f"\n\nEach cell: mean ± std over {count(seeds, 'seed')} of the mean normalised score of the last 10 "

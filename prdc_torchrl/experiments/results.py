@@ -124,9 +124,12 @@ def format_table(table: dict[tuple[str, str], dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def plot_curves(runs: list[RunResult], path: str | Path, *, by: str = "algorithm") -> None:
+def plot_curves(
+    runs: list[RunResult], path: str | Path, *, by: str = "algorithm", order: list[str] | None = None
+):
     """One panel per task: mean normalised score against steps, one line per algorithm
-    (``by="label"``: per run label)."""
+    (``by="label"``: per run label), in the legend in ``order`` (names not in it
+    after, alphabetically). Returns the matplotlib figure it saved."""
     from matplotlib.figure import Figure
 
     tasks = sorted({r.task for r in runs})
@@ -141,7 +144,8 @@ def plot_curves(runs: list[RunResult], path: str | Path, *, by: str = "algorithm
         for run in runs:
             if run.task == task:
                 by_algorithm[getattr(run, by)].append(run)
-        for algorithm, group in sorted(by_algorithm.items()):
+        rank = {name: i for i, name in enumerate(order or [])}
+        for algorithm, group in sorted(by_algorithm.items(), key=lambda item: (rank.get(item[0], len(rank)), item[0])):
             length = min(len(r.scores) for r in group)
             if length == 0:
                 continue
@@ -153,3 +157,4 @@ def plot_curves(runs: list[RunResult], path: str | Path, *, by: str = "algorithm
         axis.set_ylabel("normalised score")
         axis.legend(fontsize=7)
     figure.savefig(path, dpi=100)
+    return figure

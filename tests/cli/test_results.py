@@ -3,7 +3,7 @@
 import json
 
 from prdc_torchrl.cli.results import main
-from prdc_torchrl.experiments.results import collect_runs, count, format_table, score_cell, summarize
+from prdc_torchrl.experiments.results import RunResult, collect_runs, count, format_table, plot_curves, score_cell, summarize
 
 
 def write_run(root, seed, scores, task="t", algorithm="a"):
@@ -37,3 +37,11 @@ def test_one_seed_is_shown_as_one_seed_not_as_a_spread_of_zero():
     assert score_cell({"mean": 45.25, "std": 3.04, "seeds": 3}) == "45.2 ± 3.0"
     assert score_cell(None) == "-"
     assert (count(1, "seed"), count(2, "worker")) == ("1 seed", "2 workers")
+
+
+def test_curves_list_the_variants_in_the_given_order_not_alphabetically(tmp_path):
+    # The beta figure listed beta 0.1, 1, 10, 1000, 2, 5.
+    runs = [RunResult("t", label, 0, [10], [1.0], tmp_path / label / "seed_0") for label in ("b10", "b2", "b1")]
+    figure = plot_curves(runs, tmp_path / "curves.png", by="label", order=["b1", "b2", "b10"])
+    (axis,) = figure.axes
+    assert [text.get_text() for text in axis.get_legend().get_texts()] == ["b1 (1)", "b2 (1)", "b10 (1)"]
