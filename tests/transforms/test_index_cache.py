@@ -154,3 +154,33 @@ def test_the_second_run_of_a_sweep_reads_the_lists_its_first_run_wrote(tmp_path)
     second = train(compose_config([*common, "seed=1", "loss.beta=5"]), tmp_path / "b", "prdc")
     assert first["index"] == {"state_candidates": "missing"}
     assert second["index"] == {"state_candidates": "hit"}
+
+
+def test_runs_that_start_together_build_the_lists_once(tmp_path, monkeypatch):
+    # Two runs of a sweep started beside each other both missed the cache and both built
+    # the same lists (minutes each at 1M states).
+    import threading
+    import time
+
+    from prdc_torchrl.transforms._search import state_candidates
+
+    real_build, calls = state_candidates.StateCandidates._build, []
+
+    def slow_build(self, *args):
+        calls.append(threading.get_ident())
+        time.sleep(1.0)  # the second run starts while the first is still building
+        return real_build(self, *args)
+
+    monkeypatch.setattr(state_candidates.StateCandidates, "_build", slow_build)
+    data, statuses = dataset(), []
+
+    def run():
+        statuses.append(build(data, tmp_path).cache_status)
+
+    threads = [threading.Thread(target=run) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+        time.sleep(0.2)
+    for thread in threads:
+        thread.join()
+    assert len(calls) == 1 and sorted(statuses) == ["hit", "missing"]

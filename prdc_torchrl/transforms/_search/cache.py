@@ -12,12 +12,14 @@ nothing else. It is used only when all of these agree with the data at hand and 
 spot check of a few rows against a full scan of the states finds the same
 neighbour distances; anything else (another dataset, a file cut short, a flipped
 bit, an unreadable file) rebuilds the entry and replaces it. Entries are written to
-a temporary file and renamed, so that runs starting together never read half an
-entry.
+a temporary file and renamed, so that no run reads half an entry, and a run builds
+an entry under a lock on it (:meth:`ListCache.locked`), so that the runs of a sweep
+that start together build it once: the others wait, then load it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import tempfile
@@ -60,6 +62,25 @@ class ListCache:
         self.path = self.directory / f"state_candidates-{self.states_sha256[:32]}.pt"
         #: What the last :meth:`load` found: ``"hit"``, ``"missing"`` or why it was not used.
         self.status: str | None = None
+
+    @contextlib.contextmanager
+    def locked(self):
+        """Holds an exclusive lock on this entry (``<entry>.lock``, ``flock``) while a
+        run loads or builds it. Where there is no ``flock`` (Windows) or the directory
+        cannot be written, it does not lock, and runs that start together each build."""
+        try:
+            import fcntl
+
+            self.directory.mkdir(parents=True, exist_ok=True)
+            handle = open(self.path.with_suffix(".lock"), "a")  # noqa: SIM115 - held for the block
+        except (ImportError, OSError):
+            yield
+            return
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            yield
+        finally:
+            handle.close()  # releases the lock
 
     def load(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The entry's ``(lists, radii)`` at :math:`\\beta = 1`, or ``None`` when it is

@@ -77,16 +77,18 @@ class StateCandidates:
             radii = np.full((n, 1), np.inf)
         else:
             plain = states.to(torch.float64).cpu().numpy()
-            found = None
-            if cache_dir is not None:
+            if cache_dir is None:
+                lists, radii = self._build(plain, size, widths)
+            else:
                 from prdc_torchrl.transforms._search.cache import ListCache
 
                 cache = ListCache(cache_dir, plain, size, widths)
-                found = cache.load()
-                self.cache_status = cache.status
-            lists, radii = found if found is not None else self._build(plain, size, widths)
-            if cache_dir is not None and found is None:
-                cache.save(lists, radii)
+                with cache.locked():
+                    found = cache.load()
+                    self.cache_status = cache.status
+                    lists, radii = found if found is not None else self._build(plain, size, widths)
+                    if found is None:
+                        cache.save(lists, radii)
             radii = radii * beta
         self.lists = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32)).to(keys.device)
         self.stages = [
