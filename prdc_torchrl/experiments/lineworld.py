@@ -87,6 +87,8 @@ def make_jobs(out, seeds, steps, episodes, datasets, algorithms, overrides) -> l
 
 def _goal_line(result: dict) -> str:
     evaluation = result["last_evaluation"]
+    if evaluation is None:
+        return "no evaluation"
     return f"goal in {evaluation['success_rate']:.0%} of the last evaluation's episodes"
 
 
@@ -161,7 +163,7 @@ def reproduce_lineworld(
 ) -> str:
     """Runs the protocol, writes the table and plots into ``out`` and returns the table."""
     from prdc_torchrl.envs.lineworld import plot_lineworld_datasets
-    from prdc_torchrl.experiments.results import collect_runs, format_table, plot_curves, summarize
+    from prdc_torchrl.experiments.results import collect_runs, count, format_table, plot_curves, summarize
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -177,7 +179,7 @@ def reproduce_lineworld(
         f"{table}\n\nEach cell: reached/total evaluation episodes over {seeds} seeds "
         f"({steps} steps each); ✓ only if every episode reached the goal.\n"
         f"Normalised score (return / 100 * 100), mean ± std over seeds:\n\n"
-        f"{format_table(summarize(runs))}\n\nwall time: {minutes:.1f} min, {workers} workers; "
+        f"{format_table(summarize(runs))}\n\nwall time: {minutes:.1f} min, {count(workers, 'worker')}; "
         f"{_job_times(results)}\n"
     )
     (out / "table.md").write_text(report)

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from prdc_torchrl.cli.reproduce import main
-from prdc_torchrl.experiments.lineworld import ALGORITHMS, DATASETS, _table, make_jobs, reproduce_lineworld
+from prdc_torchrl.experiments.lineworld import ALGORITHMS, DATASETS, _goal_line, _table, make_jobs, reproduce_lineworld
 from prdc_torchrl.experiments.results import collect_runs
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -69,3 +69,9 @@ def test_reproduce_help_gives_each_option_a_description_and_default(capsys):
 @pytest.mark.slow
 def test_full_lineworld_reproduction(tmp_path):
     assert main(["lineworld", "--out", str(tmp_path)]) == 0
+
+
+def test_a_job_without_an_evaluation_is_described_not_a_crash():
+    # A reused run with no evaluation stopped the whole experiment before its table.
+    assert _goal_line({"last_evaluation": None}) == "no evaluation"
+    assert _goal_line({"last_evaluation": {"success_rate": 0.9}}) == "goal in 90% of the last evaluation's episodes"
