@@ -174,13 +174,16 @@ def test_adaptive_measures_the_costlier_path_again_from_time_to_time():
 def test_adaptive_chooses_per_call_size():
     # The scan costs per call, the tree per query: small calls go to the tree, large
     # ones to the scan.
+    # The simulated costs are far apart (per query: tree 1 ms against scan 5 ms on calls
+    # of 4, 1 ms against 0.08 ms on calls of 256), so that the real work of a loaded
+    # machine cannot reorder them; at 0.2 ms and 5 ms it did (15 of 20 calls).
     index, keys = adaptive()
-    tree_calls = slowed(index.tree, seconds_per_query=2e-4)
-    scan_calls = slowed(index.scan, seconds_per_call=0.005)
-    for _ in range(20):
+    tree_calls = slowed(index.tree, seconds_per_query=1e-3)
+    scan_calls = slowed(index.scan, seconds_per_call=0.02)
+    for _ in range(40):
         index.search(keys[:4], 1)
         index.search(keys[:256], 1)
-    assert tree_calls.count(4) > 15 and scan_calls.count(256) > 15
+    assert tree_calls.count(4) > 30 and scan_calls.count(256) > 30
 
 
 def test_adaptive_tries_every_thread_count_it_may_use():
