@@ -68,12 +68,16 @@ class ListCache:
         """Holds an exclusive lock on this entry (``<entry>.lock``, ``flock``) while a
         run loads or builds it. Where there is no ``flock`` (Windows) or the directory
         cannot be written, it does not lock, and runs that start together each build."""
+        handle = None
         try:
             import fcntl
 
             self.directory.mkdir(parents=True, exist_ok=True)
             handle = open(self.path.with_suffix(".lock"), "a")  # noqa: SIM115 - held for the block
         except (ImportError, OSError):
+            pass
+        if handle is None:
+            # Outside the except clause: an error of the block is not chained to this one.
             yield
             return
         try:
