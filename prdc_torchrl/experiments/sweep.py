@@ -155,10 +155,9 @@ def run_job(job: Job) -> dict:
     start = time.perf_counter()
     reused = finished
     if reused:
-        from prdc_torchrl.experiments.job import build_trainer
+        from prdc_torchrl.experiments.job import restore_run
 
-        cfg = compose_config([*overrides, "resume=true"])
-        trainer = build_trainer(cfg, run_dir, job.algorithm)
+        trainer, _ = restore_run(run_dir)
         trainer.summary = summary
     else:
         cfg = compose_config([*overrides, f"resume={str(resume).lower()}"])
