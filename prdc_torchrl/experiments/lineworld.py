@@ -176,7 +176,7 @@ def reproduce_lineworld(
     table = _table(results, seeds, episodes)
     runs = collect_runs([out])
     report = (
-        f"{table}\n\nEach cell: reached/total evaluation episodes over {seeds} seeds "
+        f"{table}\n\nEach cell: reached/total evaluation episodes over {count(seeds, 'seed')} "
         f"({steps} steps each); ✓ only if every episode reached the goal.\n"
         f"Normalised score (return / 100 * 100), mean ± std over seeds:\n\n"
         f"{format_table(summarize(runs))}\n\nwall time: {minutes:.1f} min, {count(workers, 'worker')}; "
