@@ -8,7 +8,9 @@ dataset's action there and :math:`d` the action size, it prints
     \text{mse} = \frac{1}{n\,d}\sum_{i=1}^{n}\|\pi(s_i) - a_i\|^2,
 
 with :math:`\pi` the policy the run evaluates (BCQ's and BEAR's pick among sampled
-actions). When the run's loss holds a behaviour VAE (BCQ, BEAR, SPOT) it also prints
+actions), and the fraction of the policy's action components within 0.01 of the
+bound :math:`\pm 1`: a tanh policy driven there by its critic has almost no gradient
+left from either term of its loss, and stays. When the run's loss holds a behaviour VAE (BCQ, BEAR, SPOT) it also prints
 SPOT's estimate of :math:`-\log\hat\pi_\beta(a \mid s)`, the negative ELBO of
 :func:`~prdc_torchrl.objectives.spot.vae_negative_elbo` (10 latent draws, the run's
 :math:`\beta` for SPOT, else SPOT's default 0.5), averaged over the states, for three
@@ -32,8 +34,13 @@ import torch
 from tensordict import TensorDict
 
 
+SATURATED = 0.99
+"""An action component beyond this magnitude counts as at the bound of [-1, 1]."""
+
+
 def support(loss, policy, observation: torch.Tensor, action: torch.Tensor, *, seed: int) -> dict[str, float]:
-    """The mse of the policy's actions to ``action``, and the VAE's negative ELBOs when it has one."""
+    """The mse of the policy's actions to ``action``, their saturated fraction, and the VAE's
+    negative ELBOs when it has one."""
     from prdc_torchrl.objectives import SPOTLoss
     from prdc_torchrl.objectives.spot import vae_negative_elbo
 
@@ -41,7 +48,10 @@ def support(loss, policy, observation: torch.Tensor, action: torch.Tensor, *, se
     with torch.no_grad():
         acted = policy(TensorDict(observation=observation, batch_size=observation.shape[:1]))
         pi = acted.get(loss.tensor_keys.action)
-        found = {"mse": (pi - action).pow(2).mean().item()}
+        found = {
+            "mse": (pi - action).pow(2).mean().item(),
+            "saturated": (pi.abs() > SATURATED).float().mean().item(),
+        }
         if getattr(loss, "vae_network", None) is None:
             return found
         beta = loss.beta if isinstance(loss, SPOTLoss) else 0.5
@@ -77,7 +87,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, float]]:
             found = support(loss, acting_policy(loss), batch.get("observation"),
                             batch.get(loss.tensor_keys.action), seed=args.seed)
         line = f"{run['algorithm']} on {run['task']}, seed {run['seed']}, step {trainer.collected_frames}: "
-        line += f"mse(pi(s), a) {found['mse']:.4f}"
+        line += f"mse(pi(s), a) {found['mse']:.4f}, {found['saturated']:.1%} of its action components at +-1"
         if "neg_elbo_policy" in found:
             line += (f"; VAE negative ELBO: policy {found['neg_elbo_policy']:.4f}, dataset "
                      f"{found['neg_elbo_dataset']:.4f}, uniform {found['neg_elbo_uniform']:.4f}")

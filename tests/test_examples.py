@@ -70,7 +70,18 @@ def test_policy_support_mse_is_per_action_dimension():
     loss = SimpleNamespace(tensor_keys=SimpleNamespace(action="action"), vae_network=None)
     action = torch.tensor([[1.0, -1.0], [0.5, 0.5]])
     found = load("policy_support").support(loss, zero_policy, torch.zeros(2, 3), action, seed=0)
-    assert found == {"mse": pytest.approx((1 + 1 + 0.25 + 0.25) / 4)}
+    assert found == {"mse": pytest.approx((1 + 1 + 0.25 + 0.25) / 4), "saturated": 0.0}
+
+
+def test_policy_support_counts_actions_at_the_bound_as_saturated():
+    from types import SimpleNamespace
+
+    from tensordict.nn import TensorDictModule
+
+    policy = TensorDictModule(lambda obs: torch.tensor([[1.0, 0.995], [-1.0, 0.98]]), ["observation"], ["action"])
+    loss = SimpleNamespace(tensor_keys=SimpleNamespace(action="action"), vae_network=None)
+    found = load("policy_support").support(loss, policy, torch.zeros(2, 3), torch.zeros(2, 2), seed=0)
+    assert found["saturated"] == 0.75
 
 
 def test_policy_support_reads_a_spot_run_and_scores_three_actions_with_its_vae(tmp_path, capsys):
@@ -80,6 +91,6 @@ def test_policy_support_reads_a_spot_run_and_scores_three_actions_with_its_vae(t
     (job,) = make_jobs(tmp_path, 1, 20, 1, ("hard",), ("spot",), ("trainer.steps_per_batch=10",))
     run_job(job)
     (found,) = load("policy_support").main([str(tmp_path / "lineworld-hard" / "spot" / "seed_0"), "--states", "64"])
-    assert set(found) == {"mse", "neg_elbo_policy", "neg_elbo_dataset", "neg_elbo_uniform"}
+    assert set(found) == {"mse", "saturated", "neg_elbo_policy", "neg_elbo_dataset", "neg_elbo_uniform"}
     assert all(math.isfinite(v) for v in found.values())
     assert "spot on lineworld-hard, seed 0, step 20" in capsys.readouterr().out
