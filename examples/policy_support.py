@@ -8,9 +8,10 @@ dataset's action there and :math:`d` the action size, it prints
     \text{mse} = \frac{1}{n\,d}\sum_{i=1}^{n}\|\pi(s_i) - a_i\|^2,
 
 with :math:`\pi` the policy the run evaluates (BCQ's and BEAR's pick among sampled
-actions), and the fraction of the policy's action components within 0.01 of the
-bound :math:`\pm 1`: a tanh policy driven there by its critic has almost no gradient
-left from either term of its loss, and stays. When the run's loss holds a behaviour VAE (BCQ, BEAR, SPOT) it also prints
+actions), and the fraction of the policy's action components beyond
+:data:`SATURATED` in magnitude: a tanh policy driven to the bound :math:`\pm 1` by
+its critic has almost no gradient left from either term of its loss, and stays.
+When the run's loss holds a behaviour VAE (BCQ, BEAR, SPOT) it also prints
 SPOT's estimate of :math:`-\log\hat\pi_\beta(a \mid s)`, the negative ELBO of
 :func:`~prdc_torchrl.objectives.spot.vae_negative_elbo` (10 latent draws, the run's
 :math:`\beta` for SPOT, else SPOT's default 0.5), averaged over the states, for three

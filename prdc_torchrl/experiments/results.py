@@ -139,12 +139,12 @@ def plot_curves(
     axes = [axis for line in figure.subplots(rows, columns, squeeze=False) for axis in line]
     for axis in axes[len(tasks):]:
         axis.set_visible(False)
+    rank = {name: i for i, name in enumerate(order or [])}
     for axis, task in zip(axes, tasks):
         by_algorithm: dict[str, list[RunResult]] = defaultdict(list)
         for run in runs:
             if run.task == task:
                 by_algorithm[getattr(run, by)].append(run)
-        rank = {name: i for i, name in enumerate(order or [])}
         for algorithm, group in sorted(by_algorithm.items(), key=lambda item: (rank.get(item[0], len(rank)), item[0])):
             length = min(len(r.scores) for r in group)
             if length == 0:
