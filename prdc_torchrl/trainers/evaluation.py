@@ -22,6 +22,21 @@ _FINAL = 10
 
 _HISTORY_FIELDS = ("step", "return", "normalized_score", "success_rate")
 
+# The state_dict key of the evaluation env's generator; every other key is a history field.
+_ENV_RNG = "env_rng"
+
+
+def _gym_env(env: EnvBase) -> Any | None:
+    """The unwrapped Gymnasium env under a (transformed) TorchRL env, or ``None``.
+
+    Its ``np_random`` draws every reset state, so a resumed run must restore it to
+    start its later evaluations where the uninterrupted run would have.
+    """
+    while hasattr(env, "base_env"):
+        env = env.base_env
+    gym_env = getattr(env, "_env", None)
+    return getattr(gym_env, "unwrapped", None) if hasattr(gym_env, "np_random") else None
+
 
 def final_score(scores: list[float], last: int = _FINAL) -> float:
     """The paper's final score: the mean of the last ``last`` evaluations (of all, when
@@ -33,7 +48,8 @@ def final_score(scores: list[float], last: int = _FINAL) -> float:
 
 
 class Evaluator(TrainerHookBase):
-    r"""Runs ``episodes`` deterministic episodes every ``interval`` gradient steps.
+    r"""Runs ``episodes`` deterministic episodes at every multiple of ``interval``
+    gradient steps, and at the end of the run.
 
     The policy normalises its own input with the training normaliser, so the env is
     used as is; stochastic policies act with their deterministic action (their
@@ -41,7 +57,11 @@ class Evaluator(TrainerHookBase):
     ``eval/normalized_score`` and, for tasks with a goal, ``eval/success_rate`` (the
     fraction of episodes with a reward of at least ``goal_reward``), appends them to
     ``history_path`` (CSV) and keeps them in its state so a resumed run keeps its
-    history. With ``print_results``, each evaluation is also printed as a line (above
+    history. The state also holds the evaluation env's random generator (Gymnasium's
+    ``np_random``, which draws the episodes' start states), so that a resumed run's
+    evaluations start from the states the uninterrupted run's would have; an env that is
+    not Gymnasium-backed has no generator to hold, and is re-seeded on resume instead.
+    With ``print_results``, each evaluation is also printed as a line (above
     the trainer's progress bar). Each of ``probes`` (see :mod:`prdc_torchrl.trainers.probes`)
     is called with the evaluation's rollouts and adds its measurements to the
     evaluation's record, its CSV row and the logger (``eval/<name>``).
@@ -122,8 +142,11 @@ class Evaluator(TrainerHookBase):
 
     def __call__(self, batch: TensorDictBase | None) -> dict[str, Any] | None:
         step = self._trainer.collected_frames
-        last = self.history[-1]["step"] if self.history else 0
-        if step - last < self.interval and step < self._trainer.total_frames:
+        if self.history and self.history[-1]["step"] == step:
+            return None
+        # On the interval's own steps, not an interval after the last evaluation: a run
+        # extended past its end (where it evaluated) keeps the schedule of a longer run.
+        if step % self.interval and step < self._trainer.total_frames:
             return None
         start = time.perf_counter()
         result = {"step": step, **self.evaluate()}
@@ -158,12 +181,22 @@ class Evaluator(TrainerHookBase):
 
     def state_dict(self) -> dict[str, Any]:
         fields = self.fields if self.history else list(_HISTORY_FIELDS)
-        return {
+        state: dict[str, Any] = {
             field: torch.tensor([h[field] for h in self.history], dtype=torch.float64)
             for field in fields
         }
+        gym_env = _gym_env(self.env)
+        if gym_env is not None:
+            state[_ENV_RNG] = gym_env.np_random.bit_generator.state
+        return state
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        gym_env = _gym_env(self.env)
+        if gym_env is not None and _ENV_RNG in state_dict:
+            # A checkpoint written before the generator was saved holds none: the env
+            # then keeps the seeding it was built with.
+            gym_env.np_random.bit_generator.state = state_dict[_ENV_RNG]
+        state_dict = {k: v for k, v in state_dict.items() if k != _ENV_RNG}
         self.fields = [*_HISTORY_FIELDS, *(f for f in state_dict if f not in _HISTORY_FIELDS)]
         columns = [state_dict[field].tolist() for field in self.fields]
         self.history = [

@@ -87,6 +87,21 @@ def test_resumed_run_matches_uninterrupted_run(algorithm, extra, metrics, tmp_pa
         assert after and after == [v for v in b[name] if v[0] > 50], name
 
 
+def test_resumed_run_evaluates_from_the_start_states_of_the_uninterrupted_run(hopper_file, tmp_path):
+    # The evaluation env's generator was re-seeded on resume, so a resumed run's later
+    # evaluations started from other reset states than the uninterrupted run's. Hopper's
+    # reset noise makes the returns differ when that happens (lineworld's cannot show it).
+    common = ["task=hopper-medium-v2", f"dataset.path={hopper_file}", "network.hidden=[16]",
+              "trainer.steps_per_batch=10", "trainer.eval_interval=20", "trainer.eval_episodes=2",
+              "trainer.eval_max_steps=30", "trainer.progress_bar=false", "logger=none"]
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    train(compose_config([*common, "trainer.total_steps=60"]), straight, "td3bc")
+    train(compose_config([*common, "trainer.total_steps=20"]), killed, "td3bc")
+    train(compose_config([*common, "trainer.total_steps=60", "resume=true"]), killed, "td3bc")
+    a, b = ((straight / "evaluations.csv").read_text(), (killed / "evaluations.csv").read_text())
+    assert a.count("\n") == 4 and a == b
+
+
 def test_resume_without_checkpoint_and_rerun_over_checkpoint_fail(tmp_path):
     with pytest.raises(RunDirectoryError, match="holds no checkpoint yet"):
         build_trainer(compose_config(["resume=true", *SHORT]), tmp_path, "prdc")

@@ -47,3 +47,13 @@ def test_a_phase_that_ends_inside_a_batch_does_not_break_the_batch_average(tmp_p
     trainer.register_op("pre_steps_log", lambda batch: sizes.append(batch.numel()))
     trainer.train()
     assert sizes == [7, 3, 10] and trainer.collected_frames == 20
+
+
+def test_an_extended_run_evaluates_on_the_interval_not_an_interval_after_its_old_end(tmp_path):
+    # A finished run evaluates at its end; resumed with more steps, it then evaluated an
+    # interval after that end (30, 50) instead of on the interval's steps (40, 60).
+    short = ["trainer.steps_per_batch=10", "trainer.eval_interval=20", *SHORT]
+    build_trainer(compose_config(["trainer.total_steps=30", *short]), tmp_path, "prdc").train()
+    trainer = build_trainer(compose_config(["trainer.total_steps=60", "resume=true", *short]), tmp_path, "prdc")
+    trainer.train()
+    assert [h["step"] for h in trainer.evaluator.history] == [20, 30, 40, 60]
