@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from prdc_torchrl.experiments.results import collect_runs
+from prdc_torchrl.experiments.results import collect_runs, count
 from prdc_torchrl.experiments.sweep import STEP_COST, Job, data_note, data_overrides, run_overrides, timed_run
 
 __all__ = ["reproduce_distance"]
@@ -84,9 +84,9 @@ def reproduce_distance(
     figure.savefig(out / "distance.png", dpi=100)
     report = (
         "\n".join(lines)
-        + f"\n\nEvery {interval} steps of {steps} (the paper's protocol), {episodes} episodes per "
-        f"evaluation, {seeds} seeds, on {task}. {data_note(data)} "
-        f"Wall time {minutes:.1f} min on {workers} workers.\n"
+        + f"\n\nEvery {interval} steps of {steps} (the paper's protocol), {count(episodes, 'episode')} per "
+        f"evaluation, {count(seeds, 'seed')}, on {task}. {data_note(data)} "
+        f"Wall time {minutes:.1f} min on {count(workers, 'worker')}.\n"
     )
     (out / "table.md").write_text(report)
     return report

@@ -108,7 +108,7 @@ def reproduce_locomotion(
         f"{table(runs, algorithms, tasks, random_scores)}\n\n"
         "random: uniformly random actions, 10 episodes. "
         f"Each other cell: ours, mean ± std over {count(seeds, 'seed')} of the mean normalised score of the last "
-        f"10 evaluations ({steps} gradient steps, {episodes} episodes per evaluation, datasets of "
+        f"10 evaluations ({steps} gradient steps, {count(episodes, 'episode')} per evaluation, datasets of "
         f"{', '.join(map(str, transitions))} transitions) / the paper's Table 1 (1M steps, 5 seeds, "
         "the D4RL datasets). The runs here are far shorter than the paper's.\n"
         f"{data_note(data)} Wall time {minutes:.1f} min on {count(workers, 'worker')}.\n"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from prdc_torchrl.experiments.results import count
 from prdc_torchrl.experiments.sweep import Job, data_note, data_overrides, phase_overrides, run_overrides, timed_run
 
 __all__ = ["ALGORITHMS", "reproduce_runtime"]
@@ -66,7 +67,7 @@ def reproduce_runtime(
     bars = axis.bar([_LABELS.get(a, a) for a, _, _ in rows], [s for _, s, _ in rows])
     axis.bar_label(bars, fmt="%.1f", fontsize=8)
     axis.set_ylabel("wall seconds per 1k gradient steps")
-    axis.set_title(f"{task}, {threads} thread(s), one run at a time")
+    axis.set_title(f"{task}, {count(threads, 'thread')}, one run at a time")
     figure.savefig(out / "runtime.png", dpi=100)
     td3bc = dict((a, s) for a, s, _ in rows).get("td3bc")
     lines = ["| method | s per 1k steps | x TD3+BC | setup s | hours per 1M steps |",
@@ -78,8 +79,8 @@ def reproduce_runtime(
     transitions = next(iter(results.values()))["data"]["transitions"]
     report = (
         "\n".join(lines)
-        + f"\n\nOne run of {steps} gradient steps per method, one after the other, {threads} torch "
-        f"thread(s), on {task} ({transitions} transitions); setup: data, networks and index. "
+        + f"\n\nOne run of {steps} gradient steps per method, one after the other, {count(threads, 'torch thread')}, "
+        f"on {task} ({transitions} transitions); setup: data, networks and index. "
         f"The paper timed 1M steps. {data_note(data)} Wall time {minutes:.1f} min.\n"
     )
     (out / "table.md").write_text(report)

@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections import defaultdict
 from pathlib import Path
 
-from prdc_torchrl.experiments.results import collect_runs
+from prdc_torchrl.experiments.results import collect_runs, count
 from prdc_torchrl.experiments.sweep import STEP_COST, Job, data_note, data_overrides, run_overrides, timed_run
 
 __all__ = ["reproduce_value_estimation"]
@@ -90,9 +90,9 @@ def reproduce_value_estimation(
             lines.append(f"| {_LABELS[algorithm]} | {curve['steps'][i]} | {estimate:.1f} | {truth:.1f} | {ratio} |")
     report = (
         "\n".join(lines)
-        + f"\n\nMeans over {seeds} seeds and 10 start states each; {steps} gradient steps on {task} "
+        + f"\n\nMeans over {count(seeds, 'seed')} and 10 start states each; {steps} gradient steps on {task} "
         f"(the paper: 1M steps), the values every {interval} steps. {data_note(data)} "
-        f"Wall time {minutes:.1f} min on {workers} workers.\n"
+        f"Wall time {minutes:.1f} min on {count(workers, 'worker')}.\n"
     )
     (out / "table.md").write_text(report)
     return report

@@ -39,6 +39,7 @@ def test_locomotion_quick_runs_every_method_beside_a_random_policy(data, tmp_pat
     assert len(runs) == 10 and {r.steps[-1] for r in runs} == {50}
     assert all(len(r.steps) == 10 for r in runs)  # every steps / 10
     assert "600 transitions" in table and "50 gradient steps" in table
+    assert "1 seed of" in table and "1 episode per evaluation" in table  # not "1 episodes"
     assert_png(tmp_path / "curves.png")
 
 
@@ -63,6 +64,7 @@ def test_value_estimation_quick_records_estimate_and_truth_at_every_interval(dat
         assert run.steps == [30, 60]
         assert all(v == v for v in run.columns["q_estimate"] + run.columns["q_true"])  # no NaN
     assert "| TD3 | 30 |" in table and "| PRDC | 60 |" in table
+    assert "Means over 1 seed and" in table  # not "1 seeds"
     assert_png(tmp_path / "values.png")
 
 
@@ -73,6 +75,7 @@ def test_distance_quick_pairs_each_evaluation_with_its_distance(data, tmp_path):
     assert all(len(r.columns["distance"]) == len(r.scores) == 2 for r in runs)
     assert all(d > 0 for r in runs for d in r.columns["distance"])
     assert [line.split(" | ")[0] for line in table.splitlines()[2:7]] == ["| AWAC", "| CQL", "| TD3+BC", "| IQL", "| all"]
+    assert "1 episode per evaluation, 1 seed, on" in table  # not "1 episodes", "1 seeds"
     assert_png(tmp_path / "distance.png")
 
 
@@ -88,6 +91,7 @@ def test_runtime_quick_times_every_method_without_its_evaluation(data, tmp_path)
     table = reproduce("runtime", data, tmp_path)
     rows = [line for line in table.splitlines()[2:] if line.startswith("| ")]
     assert len(rows) == 10 and [r for r in rows if r.startswith("| TD3+BC |")][0].split(" | ")[2] == "1.00"
+    assert "one after the other, 1 torch thread, on" in table  # not "thread(s)"
     for summary in tmp_path.rglob("summary.json"):
         timing = json.loads(summary.read_text())["timing"]
         assert timing["steps"] == 50 and 0 < timing["evaluation_s"] < timing["train_s"]
