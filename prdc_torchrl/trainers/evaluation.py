@@ -142,8 +142,6 @@ class Evaluator(TrainerHookBase):
 
     def __call__(self, batch: TensorDictBase | None) -> dict[str, Any] | None:
         step = self._trainer.collected_frames
-        if self.history and self.history[-1]["step"] == step:
-            return None
         # On the interval's own steps, not an interval after the last evaluation: a run
         # extended past its end (where it evaluated) keeps the schedule of a longer run.
         if step % self.interval and step < self._trainer.total_frames:
