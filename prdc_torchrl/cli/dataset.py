@@ -1,10 +1,15 @@
-r"""``prdc-dataset``: inspect offline datasets before training on them.
+r"""``prdc-dataset``: inspect offline datasets before training on them, or make them.
 
 Usage::
 
-    prdc-dataset info d4rl:hopper-medium-v2
+    prdc-dataset info hopper-medium-v2
     prdc-dataset info /data/hopper_medium-v2.hdf5 --json
-    python -m prdc_torchrl.dataset_cli info minari:mujoco/hopper/medium-v0 --no-download
+    prdc-dataset info minari:mujoco/hopper/medium-v0 --no-download
+    prdc-dataset make hopper-medium-expert-v2 --out ~/data/hopper-medium-expert-v2.hdf5 --size 100000
+
+``info`` takes a dataset source or any name that ``prdc-train task=`` takes. ``make``
+writes a D4RL-format locomotion file from the shipped pretrained policies
+(:mod:`prdc_torchrl.data.generate`); ``prdc-train dataset.path=FILE`` trains on it.
 """
 
 from __future__ import annotations
@@ -93,6 +98,24 @@ def _parser() -> argparse.ArgumentParser:
     )
     info.add_argument("--seed", type=int, default=0, help="seed of lineworld sources")
     info.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    from prdc_torchrl.data.generate import generated_tasks
+
+    make = commands.add_parser(
+        "make",
+        help="write a D4RL-format locomotion dataset from the shipped pretrained policies",
+        description="Write a D4RL-format locomotion dataset by rolling out the shipped pretrained "
+        "policies (rl-baselines3-zoo agents, MIT) in the task's Gymnasium env. The last line "
+        "printed is a JSON summary with the behaviour's normalised score.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    make.add_argument("task", choices=generated_tasks(), metavar="TASK",
+                      help="one of " + ", ".join(generated_tasks()))
+    make.add_argument("--out", required=True, help="the HDF5 file to write")
+    make.add_argument("--size", type=int, default=1_000_000,
+                      help="transitions (medium-expert: half medium, then half expert)")
+    make.add_argument("--seed", type=int, default=0, help="seed of the env's first reset and of the noise")
+    make.add_argument("--noise", type=float, default=0.1, help="std of the Gaussian action noise")
+    make.add_argument("--force", action="store_true", help="replace an existing file")
     return parser
 
 
@@ -108,16 +131,42 @@ def main(argv: list[str] | None = None) -> int:
     """
     args = _parser().parse_args(argv)
     quiet_torchrl()
+    if args.command == "make":
+        return _make(args)
+    from prdc_torchrl.envs.tasks import TASKS
+
+    source = TASKS[args.source].dataset if args.source in TASKS else args.source
     try:
         data = load_dataset(
-            args.source, root=args.root, download=not args.no_download, seed=args.seed
+            source, root=args.root, download=not args.no_download, seed=args.seed
         )
     except DatasetError as err:
         print(f"prdc-dataset: error: {err}", file=sys.stderr)
         return 1
     info = dataset_info(data)
-    print(json.dumps(info, indent=2) if args.json else format_info(args.source, info))
+    print(json.dumps(info, indent=2) if args.json else format_info(source, info))
     return 0
+
+
+def _make(args: argparse.Namespace) -> int:
+    from prdc_torchrl.data.generate import make_locomotion_dataset
+
+    try:
+        summary = make_locomotion_dataset(args.task, args.out, size=args.size, seed=args.seed,
+                                          noise=args.noise, overwrite=args.force)
+    except (ValueError, FileExistsError) as err:
+        print(f"prdc-dataset: error: {err}", file=sys.stderr)
+        return 2
+    parts = ", ".join(f"{part} {_score(s['normalized_score'])}" for part, s in summary["parts"].items())
+    print(f"wrote {args.out}: {summary['transitions']} transitions, behaviour score "
+          f"{_score(summary['normalized_score'])} over {summary['complete_episodes']} complete episodes "
+          f"({parts})", file=sys.stderr)
+    print(json.dumps(summary))
+    return 0
+
+
+def _score(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
 
 
 if __name__ == "__main__":

@@ -120,8 +120,10 @@ EXPERIMENTS = {
             "tasks": dict(nargs="+", metavar="TASK", help="tasks"),
             "algorithms": dict(nargs="+", choices=_DEFAULTS, help="methods"),
             "seeds": _int("seeds per task and method"),
-            "steps": _int("gradient steps per run (10 evaluations)"),
+            "steps": _int("gradient steps per run"),
             "episodes": _int("episodes per evaluation"),
+            "interval": _int("steps between two evaluations (default: steps / 10); "
+                             "the final score averages the last 10"),
             **_WORKERS,
         },
         dict(tasks=("hopper-medium-v2",), seeds=1, steps=50, episodes=1, overrides=(_QUICK_EPISODE,)),

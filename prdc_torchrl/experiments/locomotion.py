@@ -44,9 +44,10 @@ PAPER = {
 }
 
 
-def make_jobs(out, *, data, tasks, algorithms, seeds, steps, episodes, overrides) -> list[Job]:
-    """One ``prdc-train`` run per (task, algorithm, seed), with 10 evaluations."""
-    common = run_overrides(steps, max(1, steps // 10), episodes)
+def make_jobs(out, *, data, tasks, algorithms, seeds, steps, episodes, interval, overrides) -> list[Job]:
+    """One ``prdc-train`` run per (task, algorithm, seed), evaluated every ``interval``
+    steps (``None``: ``steps / 10``, 10 evaluations)."""
+    common = run_overrides(steps, interval or max(1, steps // 10), episodes)
     from prdc_torchrl.envs.tasks import TASKS
 
     return [
@@ -92,6 +93,7 @@ def reproduce_locomotion(
     seeds: int = 2,
     steps: int = 5000,
     episodes: int = 5,
+    interval: int | None = None,
     workers: int = 2,
     overrides: tuple[str, ...] = (),
 ) -> str:
@@ -99,7 +101,7 @@ def reproduce_locomotion(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = make_jobs(out, data=data, tasks=tasks, algorithms=algorithms, seeds=seeds, steps=steps,
-                     episodes=episodes, overrides=overrides)
+                     episodes=episodes, interval=interval, overrides=overrides)
     results, minutes = timed_run(jobs, workers)
     runs = [r for r in collect_runs([out]) if r.task in tasks and r.algorithm in algorithms]
     transitions = sorted({r["data"]["transitions"] for r in results})

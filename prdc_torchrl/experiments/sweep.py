@@ -5,7 +5,9 @@ Each :class:`Job` is one run directory ``<out>/<task>/<algorithm>/seed_<seed>`` 
 ``prdc-train`` keeps them, so that a tool can re-compose the config). A job whose
 directory already holds a summary of all its steps with the same overrides is not
 run again, and one that holds a checkpoint of fewer steps (killed, or stopped by a
-signal) resumes: an interrupted experiment continues where it stopped.
+signal) resumes: an interrupted experiment continues where it stopped. A directory
+that holds a run with other overrides is never touched: the experiment stops before
+any job runs and names each differing setting (:func:`check_jobs`).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 from prdc_torchrl.errors import UsageError
 
 __all__ = [
-    "STEP_COST", "ExperimentError", "Job", "data_note", "data_overrides", "phase_overrides", "run_job", "run_jobs",
+    "STEP_COST", "ExperimentError", "Job", "check_jobs", "data_note", "data_overrides", "phase_overrides", "run_job", "run_jobs",
     "run_overrides", "timed_run",
 ]
 
@@ -64,12 +66,12 @@ def data_note(data: str | Path | None) -> str:
 
 def run_overrides(steps: int, interval: int, episodes: int, *extra: str) -> tuple[str, ...]:
     """What an experiment's runs share: ``steps`` gradient steps, an evaluation of
-    ``episodes`` episodes (and a log line) every ``interval`` steps, one checkpoint at
-    the end; then ``extra``."""
+    ``episodes`` episodes, a log line and a checkpoint every ``interval`` steps (a
+    killed run loses at most one interval); then ``extra``."""
     return (
         f"trainer.total_steps={steps}", f"trainer.eval_interval={interval}",
         f"trainer.eval_episodes={episodes}", f"trainer.log_interval={interval}",
-        f"trainer.checkpoint_interval={steps}", *extra,
+        f"trainer.checkpoint_interval={interval}", *extra,
     )
 
 
@@ -125,30 +127,65 @@ class Job:
         ]
 
 
+def _changed_settings(job: Job) -> str | None:
+    """How the run in ``job``'s directory was made differently from ``job``, or
+    ``None`` when the directory holds no run or one with the same overrides."""
+    from omegaconf import OmegaConf
+
+    saved = job.run_dir / ".hydra" / "overrides.yaml"
+    if not saved.exists():
+        if (job.run_dir / "checkpoint").exists():
+            return f"{job.run_dir} holds a checkpoint but no {saved.relative_to(job.run_dir)}"
+        return None
+    old, new = (dict(item.split("=", 1) for item in items) for items in (OmegaConf.load(saved), job.all_overrides))
+    changes = [f"{key}: {old.get(key, '(not set)')} -> {new.get(key, '(not set)')}"
+               for key in [*old, *(k for k in new if k not in old)] if old.get(key) != new.get(key)]
+    return f"{job.run_dir}: " + "; ".join(changes) if changes else None
+
+
+def check_jobs(jobs: Sequence[Job]) -> None:
+    """Stops before anything runs when a job's directory holds a run made with other settings.
+
+    Raises:
+        ExperimentError: naming each such directory and each setting that differs
+            (old -> new); nothing is run, changed or deleted.
+    """
+    changed = [change for change in map(_changed_settings, jobs) if change is not None]
+    if changed:
+        lines = "\n".join(f"  {change}" for change in changed)
+        raise ExperimentError(
+            f"{len(changed)} of {len(jobs)} runs exist with other settings; nothing was run, "
+            f"changed or deleted:\n{lines}\nGive the new settings another --out, or repeat "
+            "the options that made these runs to continue them."
+        )
+
+
 def run_job(job: Job) -> dict:
     """Runs one job (or reuses its finished run) and returns its summary, with the
-    wall time in ``"seconds"`` and ``after``'s result in ``"extra"``."""
+    wall time in ``"seconds"`` and ``after``'s result in ``"extra"``.
+
+    Raises:
+        ExperimentError: the job's directory holds a run with other overrides
+            (:func:`check_jobs`); it is left as it is.
+    """
     import json
 
     from omegaconf import OmegaConf
 
     from prdc_torchrl.experiments.job import compose_config, run
 
+    check_jobs([job])
     overrides = job.all_overrides
     run_dir = job.run_dir
     saved = run_dir / ".hydra" / "overrides.yaml"
     summary_path = run_dir / "summary.json"
-    same = saved.exists() and list(OmegaConf.load(saved)) == overrides
+    same = saved.exists()
     summary = json.loads(summary_path.read_text()) if same and summary_path.exists() else None
     # A run stopped by a signal also writes its summary: it is resumed, not reused.
     finished = summary is not None and summary["steps"] >= compose_config(overrides).trainer.total_steps
     if finished and job.after is None:
         return {**summary, "seconds": 0.0, "reused": True}
     resume = same and (run_dir / "checkpoint").exists() and not finished
-    if not same and run_dir.exists():
-        import shutil
-
-        shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / ".hydra").mkdir(exist_ok=True)
     OmegaConf.save(OmegaConf.create(overrides), saved)
@@ -179,10 +216,12 @@ def run_jobs(jobs: Sequence[Job], workers: int, describe: Callable[[dict], str] 
         the jobs' results (:func:`run_job`), in the order they finished.
 
     Raises:
-        ExperimentError: when any job failed.
+        ExperimentError: when any job failed, or, before any job runs, when a job's
+            directory holds a run made with other settings (:func:`check_jobs`).
     """
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    check_jobs(jobs)
     ordered = sorted(jobs, key=lambda job: -job.cost)
     results, failures = [], []
     # Spawned workers: each job sets its own torch threads and seeds from scratch. A
