@@ -29,10 +29,15 @@ resume: false
 probes: []
 
 hydra:
+  # A run's directory names the settings its command line changed (loss.beta=5/), so
+  # that another setting gives another directory (prdc_torchrl/config/runs.py).
   run:
-    dir: runs/${task.name}/${hydra:runtime.choices.algorithm}/seed_${seed}
+    dir: runs/${task.name}/${hydra:runtime.choices.algorithm}/${prdc_variant:${hydra:overrides.task}}seed_${seed}
   sweep:
     dir: runs/sweeps/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${prdc_sweep_variant:${hydra:overrides.task}}
+  # prdc-train writes .hydra/ itself, once a run's settings are checked against the
+  # run it would continue: a refused command leaves the record as it was.
+  output_subdir: null
   job:
     chdir: false

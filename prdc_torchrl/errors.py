@@ -48,7 +48,8 @@ def require(module: str, extra: str, what: str):
     Args:
         module: the module to import, e.g. ``"minari"``.
         extra: the package extra that installs it, e.g. ``"minari"``.
-        what: what needs it, for the message, e.g. ``"minari: dataset sources"``.
+        what: what needs it, for the message, e.g. ``"minari: dataset sources"``; the
+            message reads ``<what> needs the '<module>' package``.
     """
     import importlib
 
@@ -56,6 +57,6 @@ def require(module: str, extra: str, what: str):
         return importlib.import_module(module)
     except ImportError as err:
         raise MissingExtraError(
-            f"{what} need the {module!r} package, which is not installed. Install it with "
+            f"{what} needs the {module!r} package, which is not installed. Install it with "
             f"pip install 'prdc_torchrl[{extra}]'."
         ) from err

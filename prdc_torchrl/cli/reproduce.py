@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from prdc_torchrl.cli import quiet_torchrl
-from prdc_torchrl.errors import UsageError
+from prdc_torchrl.errors import ConfigError, UsageError
 
 __all__ = ["EXPERIMENTS", "main"]
 
@@ -69,19 +69,26 @@ class _Experiment:
         )
         parser.add_argument("overrides", nargs="*", help="extra prdc-train overrides for every run, e.g. loss.beta=1")
 
-    def run(self, args: argparse.Namespace) -> str:
+    def run(self, args: argparse.Namespace, argv: list[str]) -> str:
         kwargs = {name: getattr(args, name) for name in self.options}
         overrides = tuple(args.overrides)
         if args.quick:
-            defaults = self.defaults()
+            # An option given on the command line wins, even when it equals its default.
+            flags = {token.split("=", 1)[0] for token in argv if token.startswith("--")}
             for key, value in self.quick.items():
                 if key == "overrides":
                     overrides = (*value, *overrides)
-                elif kwargs[key] == defaults[key]:
+                elif f"--{key.replace('_', '-')}" not in flags:
                     kwargs[key] = value
         for key, value in kwargs.items():
             if isinstance(value, list):
                 kwargs[key] = tuple(value)
+        if args.overrides:
+            # Checked as prdc-train checks them, for each method, before any job starts.
+            from prdc_torchrl.cli.train import check_overrides
+
+            for algorithm in kwargs.get("algorithms", (None,)):
+                check_overrides([*([f"algorithm={algorithm}"] if algorithm else []), *args.overrides])
         return self.load()(**kwargs, overrides=overrides)
 
 
@@ -91,11 +98,22 @@ def _show(value) -> str:
 
 _OUT = {"out": dict(help="where the runs, table and figures go")}
 _DATA = {"data": dict(help=_DATA_HELP)}
-_WORKERS = {"workers": dict(type=int, help="runs at once, one process each")}
+def _count(text: str) -> int:
+    """A positive integer option: argparse's error names the option and the value."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} is not an integer >= 1")
+    return value
+
+
+_WORKERS = {"workers": dict(type=_count, help="runs at once, one process each")}
 
 
 def _int(text: str) -> dict:
-    return dict(type=int, help=text)
+    return dict(type=_count, help=text)
 
 EXPERIMENTS = {
     "lineworld": _Experiment(
@@ -206,7 +224,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     quiet_torchrl()
     try:
-        report = EXPERIMENTS[args.experiment].run(args)
+        report = EXPERIMENTS[args.experiment].run(args, argv)
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     except UsageError as error:
         print(f"error: {error}", file=sys.stderr)
         return 1

@@ -20,7 +20,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="prdc-results",
         description="The paper-style table of prdc-train runs: per task and algorithm, the "
         "mean ± std over seeds of each run's final score (mean normalised score of its "
-        "last 10 evaluations).",
+        "last 10 evaluations, or of all of them where it has fewer).",
     )
     parser.add_argument("roots", nargs="+", help="sweep or run directories, searched for runs")
     parser.add_argument("--plot", help="write the learning curves to this PNG file")

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from hydra.core.config_store import ConfigStore
 
-from prdc_torchrl.config import awac, bc, bcq, bear, common, cql, doge, iql, spot, td3
+from prdc_torchrl.config import awac, bc, bcq, bear, common, cql, doge, iql, runs, spot, td3
 from prdc_torchrl.config.paths import CONFIG_DIR
 
 __all__ = ["CONFIG_DIR", "GROUPS", "register_configs"]
@@ -74,7 +74,12 @@ GROUPS = {
 
 
 def register_configs() -> None:
-    """Stores every option of :data:`GROUPS` in Hydra's ConfigStore."""
+    """Stores every option of :data:`GROUPS` in Hydra's ConfigStore, and registers the
+    resolvers that name run directories (:mod:`prdc_torchrl.config.runs`)."""
+    from omegaconf import OmegaConf
+
+    OmegaConf.register_new_resolver("prdc_variant", runs.variant, replace=True)
+    OmegaConf.register_new_resolver("prdc_sweep_variant", runs.sweep_variant, replace=True)
     store = ConfigStore.instance()
     for group, options in GROUPS.items():
         for name, node in options.items():

@@ -20,6 +20,7 @@ from pathlib import Path
 import yaml
 
 from prdc_torchrl.config import CONFIG_DIR, GROUPS
+from prdc_torchrl.config.runs import flatten
 
 __all__ = ["BEGIN", "END", "algorithm_options", "markdown", "update"]
 
@@ -132,18 +133,8 @@ def _resolve(path: Path, directory: Path) -> tuple[dict, str]:
         included, note = _resolve(directory / f"{name}.yaml", directory)
         values.update(included)
         notes.append(note)
-    values.update(_flatten(own))
+    values.update(flatten(own))
     return values, " ".join(filter(None, [*notes, comments]))
-
-
-def _flatten(node: dict, prefix: str = "") -> dict:
-    flat = {}
-    for key, value in node.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
 
 
 def markdown() -> str:
@@ -164,7 +155,7 @@ def markdown() -> str:
                     continue
                 lines.append(f"| `{group}.{field.name}` | `{_cell(_default(field))}` | {_cell(_source(config, field))} |")
         overrides = (yaml.safe_load(path.read_text()) or {})
-        for key, value in _flatten({k: v for k, v in overrides.items() if k != "defaults"}).items():
+        for key, value in flatten({k: v for k, v in overrides.items() if k != "defaults"}).items():
             lines.append(f"| `{key}` | `{_cell(value)}` | `conf/algorithm/{algorithm}.yaml` |")
         lines += ["", *_tuned(algorithm), ""]
     lines.append(END)

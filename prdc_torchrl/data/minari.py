@@ -28,7 +28,7 @@ __all__ = ["load_minari", "minari_reference_scores"]
 
 
 def load_minari(dataset_id: str, *, root, download: bool, source: str) -> TensorDict:
-    minari = require("minari", "minari", "minari: dataset sources")
+    minari = require("minari", "minari", "A minari: dataset source")
 
     datasets_path = None if root is None else str(Path(root).expanduser())
     with environ("MINARI_DATASETS_PATH", datasets_path):
@@ -61,7 +61,7 @@ def minari_reference_scores(dataset_id: str, *, root) -> tuple[float, float] | N
     """``(ref_min_score, ref_max_score)`` of a local Minari dataset's metadata, or
     ``None`` when it stores none (the dataset must be loaded already: this is read
     after :func:`load_minari`)."""
-    minari = require("minari", "minari", "minari: dataset sources")
+    minari = require("minari", "minari", "A minari: dataset source")
     datasets_path = None if root is None else str(Path(root).expanduser())
     with environ("MINARI_DATASETS_PATH", datasets_path):
         metadata = minari.load_dataset(dataset_id).storage.metadata

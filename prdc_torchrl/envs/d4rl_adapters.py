@@ -327,7 +327,7 @@ class D4RLAdroit(gym.Wrapper):
 
 
 def _import_robotics(env_id: str) -> None:
-    gym.register_envs(require("gymnasium_robotics", "robotics", f"{env_id} and the other maze and Adroit envs"))
+    gym.register_envs(require("gymnasium_robotics", "robotics", f"{env_id} (like every maze and Adroit env)"))
 
 
 def make_adapted_env(adapter: str, env_id: str, layout_name: str) -> gym.Env:

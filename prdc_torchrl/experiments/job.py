@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -26,16 +25,16 @@ from prdc_torchrl.config import CONFIG_DIR, register_configs
 from prdc_torchrl.data import check_dims, dataset_normalizer, make_replay_buffer
 from prdc_torchrl.data.fingerprint import dataset_fingerprint
 from prdc_torchrl.envs.tasks import make_eval_env, normalized_score, task_spec, with_reference_scores
-from prdc_torchrl.errors import ConfigError, RunDirectoryError
+from prdc_torchrl.errors import ConfigError
+from prdc_torchrl.experiments.run_dir import check_run_dir, write_record
 from prdc_torchrl.trainers import OfflineTrainer
+from prdc_torchrl.trainers.checkpoints import load_checkpoint
+from prdc_torchrl.trainers.evaluation import FINAL_EVALUATIONS
 
 __all__ = [
     "FINAL_EVALUATIONS", "acting_policy", "build_trainer", "compose_config", "restore_run", "run", "run_summary",
     "train",
 ]
-
-#: The paper reports "the final ten evaluations" (Section 5.1).
-FINAL_EVALUATIONS = 10
 
 
 def compose_config(overrides: list[str]) -> DictConfig:
@@ -45,31 +44,6 @@ def compose_config(overrides: list[str]) -> DictConfig:
     register_configs()
     with initialize_config_dir(version_base="1.3", config_dir=str(CONFIG_DIR)):
         return compose("config", overrides=overrides)
-
-
-def _check_run_dir(run_dir: Path, resume: bool) -> Path | None:
-    """The checkpoint to resume from, after checking the directory is usable."""
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=run_dir).close()
-    except OSError as err:
-        raise RunDirectoryError(
-            f"the run directory {run_dir} is not writable ({err.strerror}). "
-            "Choose another one with hydra.run.dir=..."
-        ) from err
-    checkpoint = run_dir / "checkpoint"
-    if checkpoint.exists() and not resume:
-        raise RunDirectoryError(
-            f"{run_dir} already holds a run's checkpoint. Pass resume=true to continue "
-            "that run, or choose another directory with hydra.run.dir=..."
-        )
-    if resume and not checkpoint.exists():
-        raise RunDirectoryError(
-            f"resume=true, but {run_dir} holds no checkpoint yet: a run writes its first "
-            "one after trainer.checkpoint_interval steps, or when it stops. Start the run "
-            "without resume=true."
-        )
-    return checkpoint if resume else None
 
 
 def _data_record(cfg: DictConfig, data: TensorDict) -> dict[str, Any]:
@@ -104,25 +78,36 @@ def make_probes(cfg: DictConfig, loss, data, normalizer) -> list:
     return probes
 
 
-def build_trainer(cfg: DictConfig, run_dir: str | Path, algorithm: str) -> OfflineTrainer:
+def build_trainer(
+    cfg: DictConfig, run_dir: str | Path, algorithm: str, *, overrides: list[str] | None = None, keep_record: bool = True,
+) -> OfflineTrainer:
     """Builds data, networks, loss, stepper, logger and trainer from a composed config.
 
     Args:
         cfg: the composed config (``prdc-train``'s, or :func:`compose_config`'s).
         run_dir: the run directory, for the checkpoint, logs and records.
         algorithm: the name of the ``algorithm`` option, for names and records.
+        overrides: the command line that composed ``cfg``, kept in
+            ``.hydra/overrides.yaml``.
+        keep_record: write the run's settings into ``.hydra/`` (and, on a resume, the
+            resume into ``run.json``); off to restore a finished run for reading.
 
     Returns:
         the :class:`~prdc_torchrl.trainers.OfflineTrainer`, restored from the run
         directory's checkpoint when ``cfg.resume``; ``trainer.record`` holds what
         ``run.json`` says.
+
+    Raises:
+        RunDirectoryError: the run directory cannot be used with these settings
+            (:func:`~prdc_torchrl.experiments.run_dir.check_run_dir`), before anything
+            is written.
     """
     start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     # Seeded before the networks are initialised; the trainer re-seeds for sampling.
     torch.manual_seed(cfg.seed)
     run_dir = Path(run_dir)
-    resume_from = _check_run_dir(run_dir, cfg.resume)
+    resume_from, resumed_at = check_run_dir(run_dir, cfg)
     spec = task_spec(cfg.task)
 
     # Data: the dataset, its state normaliser, and the buffer the trainer samples.
@@ -151,6 +136,13 @@ def build_trainer(cfg: DictConfig, run_dir: str | Path, algorithm: str) -> Offli
     networks = instantiate(cfg.network)(obs_dim, act_dim, normalizer)
     loss = instantiate(cfg.loss)(networks, replay_buffer, normalizer)
     stepper = instantiate(cfg.optim)(loss)
+    previous = run_dir / "run.json"
+    if keep_record:
+        resumes = write_record(run_dir, cfg, step=resumed_at, overrides=overrides)
+    else:
+        resumes = json.loads(previous.read_text()).get("resumes", []) if previous.is_file() else []
+    if resumes:
+        record["resumes"] = resumes
     data_name = f"_{Path(cfg.dataset.path).stem}" if cfg.dataset.path is not None else ""
     hparams = OmegaConf.to_container(cfg, resolve=True)
     hparams["data"] = record["data"]
@@ -172,7 +164,7 @@ def build_trainer(cfg: DictConfig, run_dir: str | Path, algorithm: str) -> Offli
     trainer.record = record
     (run_dir / "run.json").write_text(json.dumps(record, indent=2))
     if resume_from is not None:
-        trainer.load_from_file(resume_from)
+        load_checkpoint(trainer, resume_from)
     trainer.setup_seconds = time.perf_counter() - start
     return trainer
 
@@ -199,7 +191,7 @@ def restore_run(run_dir: str | Path) -> tuple[OfflineTrainer, dict[str, Any]]:
         )
     record = json.loads((run_dir / "run.json").read_text())
     cfg = compose_config([*OmegaConf.load(saved), "logger=none", "resume=true"])
-    return build_trainer(cfg, run_dir, record["algorithm"]), record
+    return build_trainer(cfg, run_dir, record["algorithm"], keep_record=False), record
 
 
 def run_summary(trainer: OfflineTrainer) -> dict[str, Any]:
@@ -246,7 +238,7 @@ def policy_function(actor):
 
 
 def run(
-    cfg: DictConfig, run_dir: str | Path, algorithm: str, *, report: bool = False
+    cfg: DictConfig, run_dir: str | Path, algorithm: str, *, report: bool = False, overrides: list[str] | None = None,
 ) -> OfflineTrainer:
     """Builds the trainer (:func:`build_trainer`), trains, and writes ``summary.json``.
 
@@ -258,7 +250,7 @@ def run(
         the trained trainer; ``trainer.summary`` is :func:`run_summary`'s record.
     """
     run_dir = Path(run_dir)
-    trainer = build_trainer(cfg, run_dir, algorithm)
+    trainer = build_trainer(cfg, run_dir, algorithm, overrides=overrides)
     record = trainer.record
     if report:
         data = record["data"]
@@ -278,9 +270,11 @@ def run(
     return trainer
 
 
-def train(cfg: DictConfig, run_dir: str | Path, algorithm: str, *, report: bool = False) -> dict:
+def train(
+    cfg: DictConfig, run_dir: str | Path, algorithm: str, *, report: bool = False, overrides: list[str] | None = None,
+) -> dict:
     """:func:`run`, returning the run's summary."""
-    return run(cfg, run_dir, algorithm, report=report).summary
+    return run(cfg, run_dir, algorithm, report=report, overrides=overrides).summary
 
 
 def _report_end(cfg, trainer, summary, run_dir: Path, algorithm: str) -> None:

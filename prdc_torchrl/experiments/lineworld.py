@@ -137,9 +137,11 @@ def _plot_policies(results: list[dict], path: Path) -> None:
     for row, dataset in enumerate(DATASETS):
         for col, algorithm in enumerate(algorithms):
             axis = axes[row][col]
-            for r in results:
-                if r["dataset"] == dataset and r["algorithm"] == algorithm:
-                    axis.plot(states, r["actions"], lw=1, label=f"seed {r['seed']}")
+            ran = [r for r in results if r["dataset"] == dataset and r["algorithm"] == algorithm]
+            for r in ran:
+                axis.plot(states, r["actions"], lw=1, label=f"seed {r['seed']}")
+            if not ran:
+                axis.text(0.5, 0.5, "not run", transform=axis.transAxes, ha="center", va="center", color="grey")
             axis.axhline(0.0, color="grey", lw=0.5)
             axis.set_ylim(-1.1, 1.1)
             axis.set_title(f"{_LABELS[algorithm]} on lineworld-{dataset}", fontsize=9)

@@ -103,16 +103,25 @@ def reproduce_locomotion(
     jobs = make_jobs(out, data=data, tasks=tasks, algorithms=algorithms, seeds=seeds, steps=steps,
                      episodes=episodes, interval=interval, overrides=overrides)
     results, minutes = timed_run(jobs, workers)
-    runs = [r for r in collect_runs([out]) if r.task in tasks and r.algorithm in algorithms]
+    # The table holds every run in `out` of these tasks: an earlier call's methods too
+    # (`--algorithms bc` after `--algorithms prdc td3bc`, say).
+    runs = [r for r in collect_runs([out]) if r.task in tasks]
+    shown = [a for a in ALGORITHMS if a in algorithms or any(r.algorithm == a for r in runs)]
+    shown += [a for a in algorithms if a not in shown]
     transitions = sorted({r["data"]["transitions"] for r in results})
+    seeds_of = summarize(runs)
+    per_method = ", ".join(
+        f"{_LABELS.get(a, a)} {count(max(seeds_of[(t, a)]['seeds'] for t in tasks if (t, a) in seeds_of), 'seed')}"
+        for a in shown if any((t, a) in seeds_of for t in tasks))
+    run_steps = sorted({r.steps[-1] for r in runs if r.steps})
     random_scores = {task: random_policy_score(task) for task in tasks}
     report = (
-        f"{table(runs, algorithms, tasks, random_scores)}\n\n"
+        f"{table(runs, shown, tasks, random_scores)}\n\n"
         "random: uniformly random actions, 10 episodes. "
-        f"Each other cell: ours, mean ± std over {count(seeds, 'seed')} of the mean normalised score of the last "
-        f"10 evaluations ({steps} gradient steps, {count(episodes, 'episode')} per evaluation, datasets of "
-        f"{', '.join(map(str, transitions))} transitions) / the paper's Table 1 (1M steps, 5 seeds, "
-        "the D4RL datasets). The runs here are far shorter than the paper's.\n"
+        f"Each other cell: ours, mean ± std over the seeds ({per_method}) of the mean normalised score of "
+        f"the last 10 evaluations ({'/'.join(map(str, run_steps))} gradient steps, {count(episodes, 'episode')} "
+        f"per evaluation, datasets of {', '.join(map(str, transitions))} transitions) / the paper's Table 1 "
+        "(1M steps, 5 seeds, the D4RL datasets).\n"
         f"{data_note(data)} Wall time {minutes:.1f} min on {count(workers, 'worker')}.\n"
     )
     (out / "table.md").write_text(report)

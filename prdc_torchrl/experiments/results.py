@@ -19,9 +19,11 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from prdc_torchrl.trainers.evaluation import final_score
+from prdc_torchrl.trainers.evaluation import FINAL_EVALUATIONS, final_score
 
-__all__ = ["RunResult", "collect_runs", "count", "format_table", "plot_curves", "score_cell", "summarize"]
+__all__ = [
+    "RunResult", "averaged_note", "collect_runs", "count", "format_table", "plot_curves", "score_cell", "summarize",
+]
 
 
 @dataclass
@@ -81,8 +83,25 @@ def summarize(runs: list[RunResult]) -> dict[tuple[str, str], dict[str, float]]:
         scores = [r.final_score for r in group]
         mean = sum(scores) / len(scores)
         std = math.sqrt(sum((s - mean) ** 2 for s in scores) / len(scores))
-        table[key] = {"mean": mean, "std": std, "seeds": len(group)}
+        averaged = sorted({min(len(r.scores), FINAL_EVALUATIONS) for r in group})
+        table[key] = {"mean": mean, "std": std, "seeds": len(group), "evaluations": averaged}
     return table
+
+
+def averaged_note(table: dict[tuple[str, str], dict]) -> str:
+    """How many evaluations the final scores of :func:`summarize`'s table average:
+    ``"its last 10 evaluations"``, or the counts of runs with fewer than 10.
+
+    Example:
+        >>> averaged_note({("t", "a"): {"evaluations": [2]}})
+        'the mean of all its evaluations (2: it has fewer than 10)'
+    """
+    counts = sorted({n for entry in table.values() for n in entry.get("evaluations", [FINAL_EVALUATIONS])})
+    if counts == [FINAL_EVALUATIONS]:
+        return f"the mean of its last {FINAL_EVALUATIONS} evaluations"
+    fewer = ", ".join(str(n) for n in counts if n < FINAL_EVALUATIONS)
+    more = f"the last {FINAL_EVALUATIONS} where it has more, " if FINAL_EVALUATIONS in counts else ""
+    return f"the mean of {more}all its evaluations ({fewer}: it has fewer than {FINAL_EVALUATIONS})"
 
 
 def score_cell(entry: dict[str, float] | None) -> str:
@@ -118,18 +137,28 @@ def format_table(table: dict[tuple[str, str], dict[str, float]]) -> str:
             )
         lines.append(f"{task:<{width}} | " + " | ".join(cells))
     lines.append(
-        "final score of a run: mean normalised score of its last 10 evaluations; each cell: "
+        f"final score of a run: {averaged_note(table)} (normalised scores); each cell: "
         "mean ± population std over seeds (number of seeds)"
     )
     return "\n".join(lines)
+
+
+def _steps(number: int) -> str:
+    """``200k``, ``1.5M``, ``50``: a step count for a figure's title."""
+    for size, suffix in ((1_000_000, "M"), (1_000, "k")):
+        if number >= size:
+            return f"{number / size:g}{suffix}"
+    return str(number)
 
 
 def plot_curves(
     runs: list[RunResult], path: str | Path, *, by: str = "algorithm", order: list[str] | None = None
 ):
     """One panel per task: mean normalised score against steps, one line per algorithm
-    (``by="label"``: per run label), in the legend in ``order`` (names not in it
-    after, alphabetically). Returns the matplotlib figure it saved."""
+    (``by="label"``: per run label), the seeds' range shaded, in the legend in
+    ``order`` (names not in it after, alphabetically) with the number of seeds; each
+    panel's title gives the task and its runs' steps. Returns the matplotlib figure it
+    saved."""
     from matplotlib.figure import Figure
 
     tasks = sorted({r.task for r in runs})
@@ -151,8 +180,14 @@ def plot_curves(
                 continue
             steps = group[0].steps[:length]
             mean = [sum(r.scores[i] for r in group) / len(group) for i in range(length)]
-            axis.plot(steps, mean, marker="o" if length < 3 else None, label=f"{algorithm} ({len(group)})")
-        axis.set_title(task)
+            (line,) = axis.plot(steps, mean, marker="o" if length < 3 else None,
+                                label=f"{algorithm} ({count(len(group), 'seed')})")
+            if len(group) > 1:
+                low = [min(r.scores[i] for r in group) for i in range(length)]
+                high = [max(r.scores[i] for r in group) for i in range(length)]
+                axis.fill_between(steps, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+        last = max((r.steps[-1] for r in runs if r.task == task and r.steps), default=0)
+        axis.set_title(f"{task}, {_steps(last)} steps")
         axis.set_xlabel("gradient steps")
         axis.set_ylabel("normalised score")
         axis.legend(fontsize=7)

@@ -127,6 +127,15 @@ class Job:
         ]
 
 
+# The prdc-reproduce options that set an experiment's shared overrides (run_overrides,
+# data_overrides), for the message that names a changed one.
+_OPTIONS = {
+    "trainer.total_steps": "--steps", "trainer.eval_interval": "--interval or --steps",
+    "trainer.log_interval": "--interval or --steps", "trainer.checkpoint_interval": "--interval or --steps",
+    "trainer.eval_episodes": "--episodes", "dataset.path": "--data",
+}
+
+
 def _changed_settings(job: Job) -> str | None:
     """How the run in ``job``'s directory was made differently from ``job``, or
     ``None`` when the directory holds no run or one with the same overrides."""
@@ -138,7 +147,8 @@ def _changed_settings(job: Job) -> str | None:
             return f"{job.run_dir} holds a checkpoint but no {saved.relative_to(job.run_dir)}"
         return None
     old, new = (dict(item.split("=", 1) for item in items) for items in (OmegaConf.load(saved), job.all_overrides))
-    changes = [f"{key}: {old.get(key, '(not set)')} -> {new.get(key, '(not set)')}"
+    changes = [f"{key}: {old.get(key, '(not set)')} -> {new.get(key, '(not set)')} "
+               f"({_OPTIONS.get(key, 'an override of the command line, or the experiment')})"
                for key in [*old, *(k for k in new if k not in old)] if old.get(key) != new.get(key)]
     return f"{job.run_dir}: " + "; ".join(changes) if changes else None
 

@@ -15,10 +15,10 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.trainers import Trainer, TrainerHookBase
 
-__all__ = ["Evaluator", "final_score"]
+__all__ = ["FINAL_EVALUATIONS", "Evaluator", "final_score"]
 
-# The paper's "final ten evaluations" (Section 5.1).
-_FINAL = 10
+#: The paper reports "the final ten evaluations" (Section 5.1).
+FINAL_EVALUATIONS = 10
 
 _HISTORY_FIELDS = ("step", "return", "normalized_score", "success_rate")
 
@@ -38,7 +38,7 @@ def _gym_env(env: EnvBase) -> Any | None:
     return getattr(gym_env, "unwrapped", None) if hasattr(gym_env, "np_random") else None
 
 
-def final_score(scores: list[float], last: int = _FINAL) -> float:
+def final_score(scores: list[float], last: int = FINAL_EVALUATIONS) -> float:
     """The paper's final score: the mean of the last ``last`` evaluations (of all, when
     there are fewer); NaN without any."""
     if not scores:
@@ -73,7 +73,7 @@ class Evaluator(TrainerHookBase):
 
     Keyword Args:
         goal_reward (float, optional): the reward of reaching the goal; ``None`` for
-            tasks without one (their success rate is NaN and not logged).
+            tasks without one (they have no success rate: no column, no metric).
         interval (int): gradient steps between evaluations. Defaults to ``5000``.
         episodes (int): episodes per evaluation. Defaults to ``10``.
         max_steps (int): step cap of an episode. Defaults to ``1000``.
@@ -109,7 +109,9 @@ class Evaluator(TrainerHookBase):
         self.history_path = None if history_path is None else Path(history_path)
         self.print_results = print_results
         self.probes = list(probes)
-        self.fields = list(_HISTORY_FIELDS)
+        #: The columns every evaluation has: a success rate only for tasks with a goal.
+        self.base_fields = [f for f in _HISTORY_FIELDS if f != "success_rate" or goal_reward is not None]
+        self.fields = list(self.base_fields)
         self.history: list[dict[str, float]] = []
         #: Wall seconds spent evaluating in this process (not checkpointed).
         self.seconds = 0.0
@@ -131,11 +133,9 @@ class Evaluator(TrainerHookBase):
             if self.goal_reward is not None:
                 successes.append(bool((rewards >= self.goal_reward).any()))
         mean_return = sum(returns) / len(returns)
-        result = {
-            "return": mean_return,
-            "normalized_score": float(self.normalized_score(mean_return)),
-            "success_rate": sum(successes) / len(successes) if successes else float("nan"),
-        }
+        result = {"return": mean_return, "normalized_score": float(self.normalized_score(mean_return))}
+        if self.goal_reward is not None:
+            result["success_rate"] = sum(successes) / len(successes)
         for probe in self.probes:
             result.update({key: float(value) for key, value in probe(rollouts).items()})
         return result
@@ -149,7 +149,7 @@ class Evaluator(TrainerHookBase):
         start = time.perf_counter()
         result = {"step": step, **self.evaluate()}
         self.seconds += time.perf_counter() - start
-        self.fields = [*_HISTORY_FIELDS, *(key for key in result if key not in _HISTORY_FIELDS)]
+        self.fields = [*self.base_fields, *(key for key in result if key not in self.base_fields)]
         self.history.append(result)
         if self.history_path is not None:
             new_file = not self.history_path.exists()
@@ -159,7 +159,7 @@ class Evaluator(TrainerHookBase):
                     writer.writeheader()
                 writer.writerow(result)
         logged = {"eval/return": result["return"], "eval/normalized_score": result["normalized_score"]}
-        logged.update({f"eval/{key}": result[key] for key in self.fields[len(_HISTORY_FIELDS):]})
+        logged.update({f"eval/{key}": result[key] for key in self.fields[len(self.base_fields):]})
         line = (
             f"evaluation at step {step}: return {result['return']:.2f}, "
             f"normalised score {result['normalized_score']:.2f}"
@@ -178,7 +178,7 @@ class Evaluator(TrainerHookBase):
         return final_score([h["normalized_score"] for h in self.history])
 
     def state_dict(self) -> dict[str, Any]:
-        fields = self.fields if self.history else list(_HISTORY_FIELDS)
+        fields = self.fields if self.history else list(self.base_fields)
         state: dict[str, Any] = {
             field: torch.tensor([h[field] for h in self.history], dtype=torch.float64)
             for field in fields
@@ -194,8 +194,9 @@ class Evaluator(TrainerHookBase):
             # A checkpoint written before the generator was saved holds none: the env
             # then keeps the seeding it was built with.
             gym_env.np_random.bit_generator.state = state_dict[_ENV_RNG]
-        state_dict = {k: v for k, v in state_dict.items() if k != _ENV_RNG}
-        self.fields = [*_HISTORY_FIELDS, *(f for f in state_dict if f not in _HISTORY_FIELDS)]
+        # Checkpoints written before goal-less tasks dropped the column hold a NaN success rate.
+        state_dict = {k: v for k, v in state_dict.items() if k != _ENV_RNG and (k in self.fields or k not in _HISTORY_FIELDS)}
+        self.fields = [*self.base_fields, *(f for f in state_dict if f not in self.base_fields)]
         columns = [state_dict[field].tolist() for field in self.fields]
         self.history = [
             dict(zip(self.fields, row, strict=True)) for row in zip(*columns, strict=True)

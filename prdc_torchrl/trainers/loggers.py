@@ -10,9 +10,11 @@ from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLo
 
 from prdc_torchrl.errors import ConfigError, require
 
-__all__ = ["make_logger", "wandb_mode"]
+__all__ = ["WANDB_MODES", "make_logger", "wandb_mode"]
 
 _BACKENDS = ("wandb", "csv", "tensorboard", "none")
+#: ``logger.mode`` of ``logger=wandb``.
+WANDB_MODES = ("auto", "online", "offline")
 
 
 def _has_wandb_credentials() -> bool:
@@ -29,8 +31,8 @@ def wandb_mode(mode: str) -> str:
 
     ``WANDB_MODE`` in the environment wins over ``"auto"``, as it does for wandb itself.
     """
-    if mode not in ("auto", "online", "offline"):
-        raise ValueError(f"logger.mode must be 'auto', 'online' or 'offline', got {mode!r}.")
+    if mode not in WANDB_MODES:
+        raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {mode!r}.")
     if mode != "auto":
         return mode
     if os.environ.get("WANDB_MODE") in ("offline", "dryrun", "disabled"):

@@ -113,9 +113,12 @@ class OfflineTrainer(Trainer):
         batch_size (int): transitions per gradient step. Defaults to ``256``.
         steps_per_batch (int): steps between progress-bar updates. Defaults to ``100``.
         logger (Logger, optional): a TorchRL logger.
-        log_interval (int): steps between two logs of a metric. Defaults to ``1000``.
+        log_interval (int): steps between two logs of the training metrics, which are
+            logged at its multiples and at the last step; ``0`` logs after every batch.
+            Defaults to ``1000``.
         checkpoint_path (str or Path, optional): where to checkpoint; ``None`` disables it.
-        checkpoint_interval (int): steps between checkpoints. Defaults to ``50000``.
+        checkpoint_interval (int): steps between checkpoints, written at its multiples
+            and at the end. Defaults to ``50000``.
         progress_bar (bool): show a tqdm bar. Defaults to ``True``.
         seed (int, optional): seeds torch and numpy (``0`` is a seed).
         clip_norm (float, optional): gradient clipping, off by default as in the paper.
@@ -141,8 +144,9 @@ class OfflineTrainer(Trainer):
         clip_norm: float | None = None,
         evaluator: Evaluator | None = None,
     ) -> None:
-        if total_steps < 1 or steps_per_batch < 1:
-            raise ValueError("total_steps and steps_per_batch must be >= 1.")
+        if total_steps < 1 or steps_per_batch < 1 or checkpoint_interval < 1:
+            raise ValueError("total_steps, steps_per_batch and checkpoint_interval must be >= 1.")
+        self.checkpoint_interval = checkpoint_interval
         super().__init__(
             collector=OfflineStepSource(self, steps_per_batch),
             total_frames=total_steps,
@@ -152,7 +156,10 @@ class OfflineTrainer(Trainer):
             optimization_stepper=optimization_stepper,
             logger=logger,
             log_interval=log_interval,
-            save_trainer_interval=checkpoint_interval,
+            # TorchRL saves once more than the interval has passed since the last save;
+            # with batches that stop on the interval's multiples (next_stop), one less
+            # saves on those multiples.
+            save_trainer_interval=checkpoint_interval - 1,
             save_trainer_file=None if checkpoint_path is None else str(checkpoint_path),
             checkpoint=None if checkpoint_path is None else Checkpoint(),
             progress_bar=progress_bar,
@@ -172,13 +179,18 @@ class OfflineTrainer(Trainer):
 
     def next_stop(self, step: int, steps_per_batch: int) -> int:
         """The step the batch that starts at ``step`` ends at: the next multiple of
-        ``steps_per_batch``, unless an evaluation (a multiple of its interval), the end
-        of a stepper's phase (``phase_ends``) or the end of the run comes first.
+        ``steps_per_batch``, unless an evaluation, a log or a checkpoint (multiples of
+        their intervals), the end of a stepper's phase (``phase_ends``) or the end of
+        the run comes first.
 
-        Hooks run between batches, so evaluations fall on their steps whatever the batch
-        size; and one batch never mixes two phases, whose metrics differ.
+        Hooks run between batches, so evaluations, logs and checkpoints fall on their
+        steps whatever the batch size; and one batch never mixes two phases, whose
+        metrics differ.
         """
-        stops = [self.total_frames, (step // steps_per_batch + 1) * steps_per_batch]
+        stops = [self.total_frames, (step // steps_per_batch + 1) * steps_per_batch,
+                 (step // self.checkpoint_interval + 1) * self.checkpoint_interval]
+        if self._log_interval > 0:
+            stops.append((step // self._log_interval + 1) * self._log_interval)
         if self.evaluator is not None:
             stops.append((step // self.evaluator.interval + 1) * self.evaluator.interval)
         stops.extend(end for end in getattr(self.optimization_stepper, "phase_ends", ()) if end > step)
@@ -189,6 +201,17 @@ class OfflineTrainer(Trainer):
         # whole optim_steps_per_batch of them however few the batch counts.
         kwargs.setdefault("optim_steps_per_batch", batch.numel())
         super().optim_steps(batch, **kwargs)
+
+    def _log(self, log_pbar: bool = False, **kwargs) -> None:
+        # TorchRL logs a key once more than log_interval steps have passed since it last
+        # did (steps 1100, 2200, ... with 100-step batches) and not at the run's end.
+        # Here training metrics are logged on the interval's multiples, where batches
+        # stop (next_stop), and at the last step; evaluations whenever they run.
+        step = self.collected_frames
+        due = self._log_interval == 0 or step % self._log_interval == 0 or step >= self.total_frames
+        for key in kwargs:
+            self._last_log[key] = -self._log_interval - 1 if due or key.startswith("eval/") else step
+        super()._log(log_pbar=log_pbar, **kwargs)
 
     def _sample(self, batch: TensorDictBase) -> TensorDictBase:
         return self.dataset_buffer.sample(self.batch_size)

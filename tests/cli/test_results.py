@@ -19,10 +19,20 @@ def test_results_table_is_mean_and_population_std_over_seeds(tmp_path):
         write_run(tmp_path, seed, scores)
     table = summarize(collect_runs([tmp_path]))
     # Final scores (mean of the last 10 evaluations): 5 and 15.
-    assert table[("t", "a")] == {"mean": 10.0, "std": 5.0, "seeds": 2}
+    assert table[("t", "a")] == {"mean": 10.0, "std": 5.0, "seeds": 2, "evaluations": [2]}
     text = format_table(table)
     assert "10.0 ± 5.0" in text and "(2)" in text
     assert "(number of seeds)" in text.splitlines()[-1]
+
+
+def test_the_table_says_how_many_evaluations_a_final_score_averages(tmp_path):
+    # prdc-results said "its last 10 evaluations" for runs that had 2.
+    write_run(tmp_path, 0, [1.0, 2.0])
+    footer = format_table(summarize(collect_runs([tmp_path]))).splitlines()[-1]
+    assert footer.startswith("final score of a run: the mean of all its evaluations (2: it has fewer than 10)")
+    write_run(tmp_path, 1, [1.0] * 12)
+    footer = format_table(summarize(collect_runs([tmp_path]))).splitlines()[-1]
+    assert "the mean of the last 10 where it has more, all its evaluations (2: it has fewer than 10)" in footer
 
 
 def test_results_cli_prints_the_table_and_says_when_there_is_nothing(tmp_path, capsys):
@@ -44,4 +54,16 @@ def test_curves_list_the_variants_in_the_given_order_not_alphabetically(tmp_path
     runs = [RunResult("t", label, 0, [10], [1.0], tmp_path / label / "seed_0") for label in ("b10", "b2", "b1")]
     figure = plot_curves(runs, tmp_path / "curves.png", by="label", order=["b1", "b2", "b10"])
     (axis,) = figure.axes
-    assert [text.get_text() for text in axis.get_legend().get_texts()] == ["b1 (1)", "b2 (1)", "b10 (1)"]
+    assert [text.get_text() for text in axis.get_legend().get_texts()] == ["b1 (1 seed)", "b2 (1 seed)", "b10 (1 seed)"]
+
+
+def test_curves_shade_the_seeds_range_and_say_how_many_seeds_and_steps(tmp_path):
+    runs = [RunResult("hopper", "prdc", seed, [100_000, 200_000], scores, tmp_path / "prdc" / f"seed_{seed}")
+            for seed, scores in ((0, [10.0, 30.0]), (1, [20.0, 50.0]))]
+    (axis,) = plot_curves(runs, tmp_path / "curves.png").axes
+    assert axis.get_title() == "hopper, 200k steps"
+    assert [text.get_text() for text in axis.get_legend().get_texts()] == ["prdc (2 seeds)"]
+    (band,) = axis.collections
+    low, high = band.get_paths()[0].vertices[:, 1].min(), band.get_paths()[0].vertices[:, 1].max()
+    assert (low, high) == (10.0, 50.0)
+    assert list(axis.lines[0].get_ydata()) == [15.0, 40.0]

@@ -144,7 +144,7 @@ def test_an_existing_run_directory_is_one_error_block(tmp_path):
     run_dir = tmp_path / "run"
     assert prdc_train(*SHORT, "network.hidden=[16]", f"hydra.run.dir={run_dir}").returncode == 0
     again = prdc_train(*SHORT, "network.hidden=[16]", f"hydra.run.dir={run_dir}")
-    assert again.returncode == 1 and "Traceback" not in again.stderr
+    assert again.returncode == 2 and "Traceback" not in again.stderr
     assert again.stderr.startswith(f"error: {run_dir} already holds a run's checkpoint. Pass resume=true")
 
 

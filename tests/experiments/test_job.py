@@ -176,4 +176,4 @@ def test_summary_is_valid_json_and_says_what_the_final_score_averages(tmp_path):
 def test_a_task_without_a_goal_records_no_success_rate(hopper_file, tmp_path):
     summary = train(compose_config(["task=hopper-medium-v2", f"dataset.path={hopper_file}", *SHORT]),
                     tmp_path, "td3bc")
-    assert summary["last_evaluation"]["success_rate"] is None
+    assert "success_rate" not in summary["last_evaluation"]

@@ -39,7 +39,7 @@ def test_locomotion_quick_runs_every_method_beside_a_random_policy(data, tmp_pat
     assert len(runs) == 10 and {r.steps[-1] for r in runs} == {50}
     assert all(len(r.steps) == 10 for r in runs)  # every steps / 10
     assert "600 transitions" in table and "50 gradient steps" in table
-    assert "1 seed of" in table and "1 episode per evaluation" in table  # not "1 episodes"
+    assert "(BC 1 seed, BCQ 1 seed," in table and "1 episode per evaluation" in table  # not "1 episodes"
     assert_png(tmp_path / "curves.png")
 
 
@@ -109,3 +109,27 @@ def test_each_experiment_has_a_quick_form_and_help_with_defaults(experiment, cap
         main([experiment, "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--quick" in text and f"(default: runs/reproduce/{experiment})" in text
+
+
+def test_a_second_call_with_other_options_deletes_nothing_and_names_the_option(data, tmp_path, capsys):
+    # run_job removed a job's directory when its saved overrides differed: the same
+    # call with --steps 100 erased every checkpoint of the first call.
+    first = ["locomotion", "--quick", "--data", str(data), "--out", str(tmp_path), "--algorithms", "bc", "td3bc"]
+    assert main(first) == 0
+    before = {p: p.read_bytes() for p in sorted(tmp_path.rglob("*")) if p.is_file() and "checkpoint" in p.parts
+              or p.name == "summary.json"}
+    capsys.readouterr()
+    assert main([*first, "--steps", "100"]) == 1
+    error = capsys.readouterr().err
+    assert error.startswith("error: 2 of 2 runs exist with other settings; nothing was run, changed or deleted:")
+    assert "trainer.total_steps: 50 -> 100 (--steps)" in error and "another --out" in error
+    assert {p: p.read_bytes() for p in before} == before
+    assert sum(p.name == "summary.json" for p in before) == 2
+
+
+def test_a_second_call_that_adds_runs_keeps_the_first_calls_runs(data, tmp_path):
+    reproduce("locomotion", data, tmp_path, "--algorithms", "bc")
+    (first,) = tmp_path.rglob("summary.json")
+    summary = first.read_text()
+    reproduce("locomotion", data, tmp_path, "--algorithms", "bc", "--seeds", "2")
+    assert first.read_text() == summary and len(list(tmp_path.rglob("summary.json"))) == 2

@@ -57,3 +57,28 @@ def test_an_extended_run_evaluates_on_the_interval_not_an_interval_after_its_old
     trainer = build_trainer(compose_config(["trainer.total_steps=60", "resume=true", *short]), tmp_path, "prdc")
     trainer.train()
     assert [h["step"] for h in trainer.evaluator.history] == [20, 30, 40, 60]
+
+
+def test_training_metrics_are_logged_on_the_log_interval_and_at_the_last_step(tmp_path):
+    # TorchRL logs a metric once more than log_interval steps have passed: with
+    # log_interval=20 and 15-step batches, at 30 and 60, and never at the run's end.
+    cfg = compose_config(["trainer.total_steps=50", "trainer.steps_per_batch=15", "trainer.log_interval=20",
+                          "trainer.eval_interval=50", *SHORT])
+    trainer = build_trainer(cfg, tmp_path, "prdc")
+    logged = []
+    trainer.logger = type("Recorder", (), {"log_scalar": lambda self, key, value, step: logged.append((key, step))})()
+    trainer.train()
+    assert sorted({step for key, step in logged if key == "train/loss_qvalue"}) == [20, 40, 50]
+    assert [step for key, step in logged if key == "eval/normalized_score"] == [50]
+
+
+def test_checkpoints_are_written_on_the_checkpoint_interval_and_at_the_end(tmp_path):
+    # TorchRL saves once more than the interval has passed: with checkpoint_interval=20
+    # and 15-step batches, at 30, so a run killed at 25 lost 25 steps, not 5.
+    cfg = compose_config(["trainer.total_steps=50", "trainer.steps_per_batch=15", "trainer.checkpoint_interval=20",
+                          "trainer.eval_interval=50", *SHORT])
+    trainer = build_trainer(cfg, tmp_path, "prdc")
+    saved, save = [], trainer.checkpoint.save
+    trainer.checkpoint.save = lambda *args, **kwargs: (saved.append(trainer.collected_frames), save(*args, **kwargs))[1]
+    trainer.train()
+    assert saved == [20, 40, 50]
