@@ -23,6 +23,9 @@ seed: 0
 threads: 1
 # Continue the run whose checkpoint is in the run directory.
 resume: false
+# Run each gradient step's tensor work under torch.compile (TD3 family: prdc, td3bc,
+# td3). Off by default: on the CPU it did not pay (benchmarks/README.md, compile_loop.py).
+compile: false
 # Measurements added to each evaluation (prdc_torchrl/trainers/probes.py): value (the
 # critic's estimate at the start states against their Monte-Carlo return), distance
 # (the mean point-to-set distance of the evaluation's state-action pairs, beta 1).

@@ -2,7 +2,9 @@
 and one cheap script runs end to end, so that a broken import or API call in the shared
 helpers fails here."""
 
+import builtins
 import importlib
+import symtable
 from pathlib import Path
 
 import pytest
@@ -20,11 +22,32 @@ def benchmarks(monkeypatch):
     torch.set_num_threads(threads)
 
 
+def global_names_used(source: str) -> set[str]:
+    """The global names that the module's code reads, at its top level or in any function."""
+    used = set()
+
+    def visit(table):
+        for symbol in table.get_symbols():
+            if symbol.is_referenced() and (table.get_type() == "module" or symbol.is_global()):
+                used.add(symbol.get_name())
+        for child in table.get_children():
+            visit(child)
+
+    visit(symtable.symtable(source, "<script>", "exec"))
+    return used
+
+
 @pytest.mark.parametrize("script", sorted(p.stem for p in BENCHMARKS.glob("[!_]*.py")))
 def test_benchmark_script_imports_what_it_uses(script, benchmarks):
-    # A lint pass once dropped a re-export of _common that two scripts imported.
+    # A lint pass once dropped a re-export of _common that two scripts imported; a name
+    # read only inside a function fails only when that function runs.
     module = benchmarks(script)
-    assert callable(module.main)
+    source = (BENCHMARKS / f"{script}.py").read_text()
+    bound = {symbol.get_name() for symbol in symtable.symtable(source, "<script>", "exec").get_symbols()
+             if symbol.is_assigned() or symbol.is_imported() or symbol.is_namespace()}
+    missing = {name for name in global_names_used(source) - bound
+               if not hasattr(module, name) and not hasattr(builtins, name)}
+    assert missing == set()
 
 
 def synthetic_pipeline(benchmarks, n, episode_len):

@@ -18,10 +18,51 @@ def load(name):
     return module
 
 
-def test_minimal_loop_trains_and_reports_finite_losses():
-    metrics = load("minimal_loop").main(steps=20)
-    assert set(metrics) >= {"loss_actor", "loss_qvalue", "dc_loss", "lmbd", "nn_distance"}
-    assert all(math.isfinite(v) for v in metrics.values())
+README = EXAMPLES.parent / "README.md"
+
+
+def readme_snippet() -> str:
+    """The README's Python block under "PRDCLoss in your own TorchRL loop"."""
+    section = README.read_text().split("## PRDCLoss in your own TorchRL loop", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_readme_snippet_runs_as_written_and_trains_the_actor():
+    # The snippet once built the normaliser from a `data` TensorDict that a user of
+    # TorchRL's D4RLExperienceReplay does not have.
+    namespace = {}
+    exec(compile(readme_snippet(), str(README), "exec"), namespace)
+    loss = namespace["loss"]
+    assert loss.loss_function == "l2" and loss.neighbors.normalizer is namespace["norm"]
+    assert int(namespace["critic_optim"].state_dict()["state"][0]["step"]) == 100
+    assert int(namespace["actor_optim"].state_dict()["state"][0]["step"]) == 50
+
+
+def test_minimal_loop_takes_one_critic_step_per_update_and_an_actor_step_every_second():
+    example = load("minimal_loop")
+    steps = []
+
+    class Counting:
+        def __init__(self, name):
+            self.name = name
+
+        def step(self):
+            steps.append(self.name)
+
+        def zero_grad(self, set_to_none=True):
+            pass
+
+    class Loss:
+        def qvalue_loss(self, batch):
+            return torch.ones((), requires_grad=True), {}
+
+        def actor_loss(self, batch):
+            return torch.ones((), requires_grad=True), {"dc_loss": torch.zeros(())}
+
+    update = example.make_update(Loss(), Counting("actor"), Counting("critic"), Counting("targets"))
+    metrics = [update(None, update_actor=step % 2 == 0) for step in (1, 2, 3, 4)]
+    assert steps == ["critic", "critic", "actor", "targets"] * 2
+    assert [sorted(m) for m in metrics[:2]] == [["loss_qvalue"], ["dc_loss", "loss_actor", "loss_qvalue"]]
 
 
 def test_diagnosis_sorts_left_going_states_by_what_holds_them():

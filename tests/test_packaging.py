@@ -1,31 +1,41 @@
 """How the package installs and how its test suite treats warnings."""
 
 import re
+import sys
 import warnings
 
 import pytest
+from tensordict import TensorDict
 
-WARN = "import warnings\nwarnings.warn('raised here', {category})"
+def test_a_warning_raised_in_the_package_fails_the_suite(tmp_path):
+    # The index warns when its cache cannot be written (here: its directory is a file).
+    import torch
 
+    from prdc_torchrl import NearestNeighborTransform
 
-def test_a_warning_raised_in_the_package_fails_the_suite():
-    with pytest.raises(UserWarning, match="raised here"):
-        exec(WARN.format(category="UserWarning"), {"__name__": "prdc_torchrl.objectives"})
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    data = TensorDict(observation=torch.arange(40.0).reshape(20, 2), action=torch.zeros(20, 1), batch_size=[20])
+    with pytest.raises(UserWarning, match="cannot be written"):
+        NearestNeighborTransform(beta=1.0, state_candidates=4, cache_dir=blocked / "index").build(data)
 
 
 def test_a_third_party_deprecation_is_shown_not_raised():
     # wandb 0.31 imports an opentelemetry module that opentelemetry-api 1.46.1 deprecates;
     # the suite went red on a fresh install the day that release came out.
+    import torch
+
+    module = sys.modules[torch.nn.utils.weight_norm.__module__]
+    module.__dict__.pop("__warningregistry__", None)  # shown once per place: show it again
     with warnings.catch_warnings(record=True) as seen:
-        exec(WARN.format(category="DeprecationWarning"), {"__name__": "opentelemetry._logs"})
-    assert [w.category for w in seen] == [DeprecationWarning]
+        torch.nn.utils.weight_norm(torch.nn.Linear(2, 2))  # deprecated by torch 2.x
+    assert [w.category for w in seen] == [FutureWarning]
 
 
 # ------------------------------------------------------------------ the wheel
 import configparser  # noqa: E402
 import os  # noqa: E402
 import subprocess  # noqa: E402
-import sys  # noqa: E402
 import zipfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -83,8 +93,12 @@ def test_setup_cfg_lists_every_package_of_the_tree():
 
 
 def test_no_dependency_is_pinned_exactly_but_the_adapters_robotics_version():
-    requirements = _setup_cfg()["options"]["install_requires"].split("\n")
-    assert [r for r in requirements if "==" in r] == []
+    # The D4RL adapters rebuild gymnasium-robotics 1.4.2's envs: that one extra is pinned.
+    options = _setup_cfg()["options.extras_require"]
+    extras = {name: options[name] for name in options if name != "test"}
+    pinned = [r for r in _setup_cfg()["options"]["install_requires"].split("\n") if "==" in r]
+    assert pinned == [] and {name for name, r in extras.items() if "==" in r} == {"robotics"}
+    assert extras["robotics"] == "gymnasium-robotics==1.4.2"
 
 
 # ------------------------------------------------------------------ extras

@@ -39,6 +39,7 @@ def make_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     num_qvalue_nets: int,
     awac_lambda: float,
@@ -48,8 +49,10 @@ def make_loss(
     deactivate_vmap: bool,
 ) -> AWACLoss:
     """:class:`~prdc_torchrl.objectives.AWACLoss` over ``networks`` with a TD(0) target."""
+    box = {} if action_spec is None else {
+        "action_low": action_spec.space.low, "action_high": action_spec.space.high}
     loss = AWACLoss(
-        networks["actor"], networks["qvalue"], num_qvalue_nets=num_qvalue_nets,
+        networks["actor"], networks["qvalue"], **box, num_qvalue_nets=num_qvalue_nets,
         awac_lambda=awac_lambda, exp_adv_max=exp_adv_max, loss_function=loss_function,
         deactivate_vmap=deactivate_vmap,
     )

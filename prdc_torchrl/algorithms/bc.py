@@ -23,7 +23,8 @@ def make_networks(
 
 
 def make_loss(
-    networks: dict, replay_buffer: ReplayBuffer, normalizer: ObservationNorm, *, loss_function: str
+    networks: dict, replay_buffer: ReplayBuffer, normalizer: ObservationNorm, action_spec=None, *,
+    loss_function: str
 ) -> BCLoss:
     """The regression of the dataset actions by ``networks["actor"]``."""
     with warnings.catch_warnings():

@@ -40,6 +40,7 @@ def make_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     num_qvalue_nets: int,
     num_samples_target: int,

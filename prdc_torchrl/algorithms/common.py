@@ -15,7 +15,13 @@ from torchrl.record.loggers import Logger
 from prdc_torchrl.data import load_dataset
 from prdc_torchrl.trainers import Evaluator, OfflineTrainer
 
-__all__ = ["make_dataset", "make_trainer", "rescale_returns"]
+__all__ = ["action_box", "make_dataset", "make_trainer", "rescale_returns"]
+
+
+def action_box(action_spec) -> dict:
+    """The TD3 family's keyword for the action box: the evaluation env's ``action_spec``,
+    or, for a caller without an env, the box :math:`[-1, 1]` of every task here."""
+    return {"bounds": (-1.0, 1.0)} if action_spec is None else {"action_spec": action_spec}
 
 
 def rescale_returns(data: TensorDict, return_range: float) -> None:

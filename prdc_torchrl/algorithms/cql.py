@@ -29,6 +29,7 @@ def make_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     min_q_weight: float,
     temperature: float,

@@ -10,6 +10,7 @@ from torchrl.envs import ObservationNorm
 from torchrl.objectives import SoftUpdate
 
 from prdc_torchrl.algorithms.td3 import make_networks as make_td3_networks
+from prdc_torchrl.algorithms.common import action_box
 from prdc_torchrl.modules.doge import make_distance_network
 from prdc_torchrl.objectives import DOGELoss
 from prdc_torchrl.trainers import DOGEStepper, adam
@@ -35,6 +36,7 @@ def make_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     alpha: float,
     num_negatives: int,
@@ -54,7 +56,7 @@ def make_loss(
         num_negatives=num_negatives, negative_scale=negative_scale, lmbda_init=lmbda_init,
         lmbda_bounds=tuple(float(b) for b in lmbda_bounds), constraint_threshold=constraint_threshold,
         policy_noise=policy_noise, noise_clip=noise_clip, loss_function=loss_function,
-        deactivate_vmap=deactivate_vmap, bounds=(-1.0, 1.0),
+        deactivate_vmap=deactivate_vmap, **action_box(action_spec),
     )
     loss.make_value_estimator(gamma=gamma)
     return loss

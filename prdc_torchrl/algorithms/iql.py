@@ -38,6 +38,7 @@ def make_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     expectile: float,
     temperature: float,

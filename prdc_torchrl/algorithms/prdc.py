@@ -6,6 +6,7 @@ from __future__ import annotations
 from torchrl.data import ReplayBuffer
 from torchrl.envs import ObservationNorm
 
+from prdc_torchrl.algorithms.common import action_box
 from prdc_torchrl.objectives import PRDCLoss
 from prdc_torchrl.transforms import NearestNeighborTransform
 
@@ -16,6 +17,7 @@ def make_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     alpha: float,
     beta: float,
@@ -42,7 +44,7 @@ def make_loss(
         cache_dir=cache_dir,
     ).attach(replay_buffer)
     loss = PRDCLoss(
-        networks["actor"], networks["qvalue"], neighbors=neighbors, bounds=(-1.0, 1.0),
+        networks["actor"], networks["qvalue"], neighbors=neighbors, **action_box(action_spec),
         alpha=alpha, policy_noise=policy_noise, noise_clip=noise_clip,
         loss_function=loss_function, deactivate_vmap=deactivate_vmap,
     )

@@ -10,6 +10,7 @@ from torchrl.envs import ObservationNorm
 from torchrl.objectives import SoftUpdate
 
 from prdc_torchrl.algorithms.td3 import make_networks as make_td3_networks
+from prdc_torchrl.algorithms.common import action_box
 from prdc_torchrl.modules import ConditionalVAE
 from prdc_torchrl.objectives import SPOTLoss
 from prdc_torchrl.trainers import SPOTStepper, adam
@@ -30,6 +31,7 @@ def make_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     lambd: float,
     beta: float,
@@ -46,7 +48,7 @@ def make_loss(
         networks["actor"], networks["qvalue"], networks["vae"], lambd=lambd, beta=beta,
         num_samples=num_samples, normalize_q=normalize_q, policy_noise=policy_noise,
         noise_clip=noise_clip, loss_function=loss_function, deactivate_vmap=deactivate_vmap,
-        bounds=(-1.0, 1.0),
+        **action_box(action_spec),
     )
     loss.make_value_estimator(gamma=gamma)
     return loss

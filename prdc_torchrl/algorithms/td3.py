@@ -9,6 +9,7 @@ from torchrl.data import ReplayBuffer
 from torchrl.envs import ObservationNorm
 from torchrl.objectives import SoftUpdate, TD3BCLoss, TD3Loss
 
+from prdc_torchrl.algorithms.common import action_box
 from prdc_torchrl.modules import make_actor, make_qvalue
 from prdc_torchrl.trainers import TD3Stepper, adam
 
@@ -29,6 +30,7 @@ def make_td3bc_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     alpha: float,
     policy_noise: float,
@@ -39,7 +41,7 @@ def make_td3bc_loss(
 ) -> TD3BCLoss:
     """TorchRL's :class:`~torchrl.objectives.TD3BCLoss` with a TD(0) target of discount ``gamma``."""
     loss = TD3BCLoss(
-        networks["actor"], networks["qvalue"], bounds=(-1.0, 1.0), alpha=alpha,
+        networks["actor"], networks["qvalue"], **action_box(action_spec), alpha=alpha,
         policy_noise=policy_noise, noise_clip=noise_clip, loss_function=loss_function,
         deactivate_vmap=deactivate_vmap,
     )
@@ -51,6 +53,7 @@ def make_td3_loss(
     networks: dict,
     replay_buffer: ReplayBuffer,
     normalizer: ObservationNorm,
+    action_spec=None,
     *,
     policy_noise: float,
     noise_clip: float,
@@ -60,7 +63,7 @@ def make_td3_loss(
 ) -> TD3Loss:
     """TorchRL's :class:`~torchrl.objectives.TD3Loss`: TD3 with no constraint at all."""
     loss = TD3Loss(
-        networks["actor"], networks["qvalue"], bounds=(-1.0, 1.0), policy_noise=policy_noise,
+        networks["actor"], networks["qvalue"], **action_box(action_spec), policy_noise=policy_noise,
         noise_clip=noise_clip, loss_function=loss_function, deactivate_vmap=deactivate_vmap,
     )
     loss.make_value_estimator(gamma=gamma)
@@ -79,4 +82,6 @@ def make_stepper(
         },
         target_net_updater=SoftUpdate(loss, tau=tau),
         policy_freq=policy_freq,
+        # TorchRL's TD3Loss is the one loss here whose critic loss is not qvalue_loss.
+        critic_loss="value_loss" if isinstance(loss, TD3Loss) else "qvalue_loss",
     )

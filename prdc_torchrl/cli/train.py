@@ -206,7 +206,7 @@ def help_text(overrides: list[str] = ()) -> str:
     """``prdc-train [overrides] --help``: the groups, their options, and the settings
     that ``overrides`` give (the defaults without any)."""
     cfg = _compose(list(overrides))
-    shown = ("seed", "threads", "resume", "dataset", "network", "loss", "optim", "trainer", "logger")
+    shown = ("seed", "threads", "resume", "compile", "dataset", "network", "loss", "optim", "trainer", "logger")
     settings = OmegaConf.to_yaml(
         {key: OmegaConf.to_container(cfg[key], resolve=True) if isinstance(cfg[key], DictConfig) else cfg[key]
          for key in shown}

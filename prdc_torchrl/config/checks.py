@@ -101,6 +101,19 @@ def bounds(low: float | None = None) -> Check:
     )
 
 
+def boolean() -> Check:
+    """``true`` or ``false``: a top-level key has no type, so ``resume=yes`` would be a
+    string, and true."""
+    return _check(lambda v: isinstance(v, bool), "true or false")
+
+
+def subset_of(source: str) -> Check:
+    """A list of values of the implementation's tuple ``"module:NAME"``."""
+    choice = one_of(source)
+    return Check(lambda v: isinstance(v, (list, tuple)) and all(map(choice.test, v)),
+                 lambda: "a list of " + choice.describe().removeprefix("one of "))
+
+
 def one_of(source: str) -> Check:
     """One of the values of the implementation's tuple or ``Literal`` ``"module:NAME"``."""
 
@@ -125,6 +138,9 @@ CHECKS: dict[str, Check] = {
     # NumPy's generators take seeds in [0, 2**32).
     "seed": _check(lambda v: _is_int(v) and 0 <= v < 2**32, "an integer in [0, 2**32)"),
     "threads": integer(1),
+    "resume": boolean(),
+    "compile": boolean(),
+    "probes": subset_of("prdc_torchrl.trainers.probes:PROBES"),
     # dataset
     "dataset.reward_scale": POSITIVE,
     "dataset.reward_shift": number(-math.inf),

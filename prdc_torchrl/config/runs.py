@@ -29,11 +29,11 @@ __all__ = [
 #: What a resume may change (a key, or a group and every key in it). The length of the
 #: run (``trainer.total_steps``, never below the steps done), the cadence of
 #: evaluations, logs, checkpoints and the progress bar, the logger, the torch threads,
-#: and the search's engine settings, which give the same neighbours whichever is set;
-#: none of them changes what is learnt.
+#: ``compile`` (eager's numbers to float rounding), and the search's engine settings,
+#: which give the same neighbours whichever is set; none of them changes what is learnt.
 RESUMABLE = (
     "trainer.total_steps", "trainer.eval_interval", "trainer.log_interval", "trainer.checkpoint_interval",
-    "trainer.steps_per_batch", "trainer.progress_bar", "threads", "logger",
+    "trainer.steps_per_batch", "trainer.progress_bar", "threads", "compile", "logger",
     "loss.backend", "loss.chunk_size", "loss.state_candidates", "loss.kdtree_workers", "loss.torch_threads",
     "loss.cache_dir", "resume",
 )

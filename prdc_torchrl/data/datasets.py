@@ -186,6 +186,31 @@ def check_dims(data: TensorDictBase, obs_dim: int, act_dim: int, source: str) ->
         )
 
 
+def check_action_bounds(data: TensorDictBase, low: torch.Tensor, high: torch.Tensor, source: str) -> None:
+    r"""Checks that a dataset's actions lie inside the environment's action box.
+
+    The losses bound the policy's actions to the box; a dataset action outside it is
+    one the policy can never take.
+
+    Raises:
+        DatasetError: naming how many actions lie outside, and the extremes.
+
+    Examples:
+        >>> data = TensorDict({"action": torch.tensor([[0.5], [-1.0]])}, [2])
+        >>> check_action_bounds(data, torch.tensor([-1.0]), torch.tensor([1.0]), "lineworld:easy")
+    """
+    action = data["action"]
+    low, high = (torch.as_tensor(b, dtype=action.dtype).expand(action.shape[-1:]) for b in (low, high))
+    outside = ((action < low) | (action > high)).any(-1)
+    if outside.any():
+        raise DatasetError(
+            f"dataset {source!r} has {int(outside.sum())} of {action.shape[0]} actions outside the "
+            f"environment's action box [{low.tolist()}, {high.tolist()}] (dataset range "
+            f"[{action.min(0).values.tolist()}, {action.max(0).values.tolist()}]). Clip the "
+            "dataset's actions to the box, or choose the task whose environment recorded it."
+        )
+
+
 def dataset_info(data: TensorDictBase) -> dict:
     r"""Summary statistics of a dataset from :func:`load_dataset`.
 

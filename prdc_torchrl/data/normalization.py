@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import torch
 from tensordict.utils import NestedKey
+from torchrl.data import ReplayBuffer
+from torchrl.data.replay_buffers.storages import Storage
 from torchrl.envs import ObservationNorm
 
 __all__ = ["OBS_STD_EPS", "dataset_normalizer"]
@@ -14,10 +16,11 @@ OBS_STD_EPS = 1e-3
 
 
 def dataset_normalizer(
-    observation: torch.Tensor,
+    observation: torch.Tensor | ReplayBuffer | Storage,
     *,
     eps: float = OBS_STD_EPS,
     in_keys: list[NestedKey] | None = None,
+    observation_key: NestedKey = "observation",
 ) -> ObservationNorm:
     r"""Builds the dataset's state normaliser :math:`z(s) = (s - \mu) / (\sigma + \epsilon)`.
 
@@ -28,12 +31,17 @@ def dataset_normalizer(
     evaluation environment and :class:`~prdc_torchrl.NearestNeighborTransform`.
 
     Args:
-        observation (torch.Tensor): all dataset observations, shape ``[N, obs_dim]``.
+        observation (torch.Tensor, ReplayBuffer or Storage): all dataset observations,
+            shape ``[N, obs_dim]``, or the replay buffer (or storage) that holds the
+            dataset, e.g. a :class:`~torchrl.data.datasets.D4RLExperienceReplay`: its
+            ``observation_key`` entry is read from the storage, transforms left out.
 
     Keyword Args:
         eps (float): added to the standard deviation. Defaults to ``1e-3``.
         in_keys (list of NestedKey, optional): the keys the normaliser reads when used
             as a transform. Defaults to ``["observation", ("next", "observation")]``.
+        observation_key (NestedKey): the entry read from a buffer or storage. Defaults
+            to ``"observation"``.
 
     Returns:
         an :class:`~torchrl.envs.ObservationNorm` with ``standard_normal=True``.
@@ -44,6 +52,12 @@ def dataset_normalizer(
         >>> norm.loc, norm.scale
         (tensor([1.]), tensor([1.0010]))
     """
+    if isinstance(observation, ReplayBuffer):
+        observation = observation.storage
+    if isinstance(observation, Storage):
+        # Read the storage, not the buffer: ``rb[:]`` runs the buffer's transforms.
+        observation = observation[0 : len(observation)].get(observation_key)
+        observation = observation.reshape(-1, observation.shape[-1])
     if observation.ndim != 2 or observation.shape[0] < 2:
         raise ValueError(
             "dataset_normalizer expects observations of shape [N, obs_dim] with N >= 2, "

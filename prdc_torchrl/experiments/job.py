@@ -22,7 +22,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from prdc_torchrl.config import CONFIG_DIR, register_configs
-from prdc_torchrl.data import check_dims, dataset_normalizer, make_replay_buffer
+from prdc_torchrl.data import check_action_bounds, check_dims, dataset_normalizer, make_replay_buffer
 from prdc_torchrl.data.fingerprint import dataset_fingerprint
 from prdc_torchrl.envs.tasks import make_eval_env, normalized_score, task_spec, with_reference_scores
 from prdc_torchrl.errors import ConfigError
@@ -131,11 +131,17 @@ def build_trainer(
         eval_env.action_spec.shape[-1],
         source,
     )
+    action_spec = eval_env.action_spec
+    check_action_bounds(data, action_spec.space.low, action_spec.space.high, source)
 
     # Networks, loss, optimisation stepper, logger, trainer.
     networks = instantiate(cfg.network)(obs_dim, act_dim, normalizer)
-    loss = instantiate(cfg.loss)(networks, replay_buffer, normalizer)
+    loss = instantiate(cfg.loss)(networks, replay_buffer, normalizer, action_spec)
     stepper = instantiate(cfg.optim)(loss)
+    if cfg.compile:
+        if not hasattr(stepper, "compile"):
+            raise ConfigError(f"compile=true: {algorithm}'s stepper has no compiled form; the TD3 family has.")
+        stepper.compile()
     previous = run_dir / "run.json"
     if keep_record:
         resumes = write_record(run_dir, cfg, step=resumed_at, overrides=overrides)

@@ -97,7 +97,7 @@ def check_run_dir(run_dir: str | Path, cfg: DictConfig) -> tuple[Path | None, in
             f"resume=true would continue the run in {run_dir} with other settings; nothing was "
             f"run or written:\n{_changes(changes)}\nA resume may change only the run's length "
             "(trainer.total_steps, not below the steps done), the cadence of its evaluations, logs "
-            "and checkpoints, its logger, its threads and the search's engine settings "
+            "and checkpoints, its logger, its threads, compile and the search's engine settings "
             f"(RESUMABLE in prdc_torchrl/config/runs.py). {another}"
         )
     verify_checkpoint(checkpoint)

@@ -8,25 +8,16 @@ Its actor is :func:`~prdc_torchrl.modules.awac.make_awac_actor`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import (
     dispatch,
     ProbabilisticTensorDictSequential,
     TensorDictModule,
     TensorDictModuleBase,
 )
-from tensordict.utils import NestedKey, unravel_key
-from torchrl.objectives import LossModule
-from torchrl.objectives.utils import (
-    _vmap_func,
-    dispatch_value_estimator,
-    distance_loss,
-    ValueEstimators,
-)
-from torchrl.objectives.value import ValueEstimatorBase
+
+from prdc_torchrl.objectives._common import TwinCriticLoss
 
 __all__ = ["AWACLoss", "AWACPolicy", "awac_weights"]
 
@@ -55,7 +46,7 @@ def awac_weights(
     return torch.clamp_max(torch.exp(advantage / awac_lambda), exp_adv_max)
 
 
-class AWACLoss(LossModule):
+class AWACLoss(TwinCriticLoss):
     r"""AWAC (Nair et al., 2020) in CORL's offline variant, as a TorchRL loss module.
 
     Two losses, one per optimiser: the twin critics :math:`Q_{\theta_e}` (with
@@ -90,15 +81,10 @@ class AWACLoss(LossModule):
     normalised). The critic loss reaches only the critics and the actor loss
     only the actor.
 
-    Training step, in CORL's order (``AdvantageWeightedActorCritic.update``), on
-    the same batch: :meth:`qvalue_loss` and its optimiser's step, then
-    :meth:`actor_loss` and its step, then a
-    :class:`~torchrl.objectives.SoftUpdate` of the critic targets
-    (``tau=0.005``, every step). CORL uses Adam with ``lr=3e-4`` for the actor
-    and for each critic (``TrainConfig.learning_rate``) and batches of 256; one
-    Adam over ``loss.qvalue_network_params`` takes the same steps as CORL's two,
-    Adam being per parameter. The actor's optimiser acts on
-    ``loss.actor_network_params``.
+    :class:`~prdc_torchrl.trainers.AWACStepper` steps the critics, then the actor, then
+    the :class:`~torchrl.objectives.SoftUpdate` of the critic targets (``tau=0.005``),
+    in CORL's order (``AdvantageWeightedActorCritic.update``). CORL's schedule and where
+    this module departs from CORL are in ``docs/hyperparameters.md``.
 
     Args:
         actor_network (ProbabilisticTensorDictSequential): the policy, e.g.
@@ -134,22 +120,6 @@ class AWACLoss(LossModule):
         deactivate_vmap (bool, optional): evaluate the critics in a Python loop
             instead of :func:`torch.vmap`. Defaults to ``False``.
 
-    Differences from the reference implementation (tinkoff-ai/CORL,
-    ``algorithms/offline/awac.py``):
-        - CORL normalises the dataset's and the environment's states itself; here
-          the networks may carry the normaliser (``normalizer=`` of the builders).
-          CORL's reward normalisation (AntMaze configs: ``normalize_reward: true``,
-          which subtracts 1 from every reward) is the data pipeline's.
-        - The bootstrap is masked by ``("next", "terminated")``; CORL multiplies by
-          D4RL's ``terminals``, which are terminations, not time limits.
-        - CORL's ``Actor.forward`` also returns the log-density of the clamped
-          sample, which AWAC never uses; it is not computed here.
-        - The policy's deterministic action is the unclamped mean, as CORL's
-          ``Actor.act`` in evaluation mode; :meth:`policy` returns it.
-        - CORL builds two independently initialised critics; pass a list of two
-          modules for that (a single module is expanded with TorchRL's resampling).
-        - Any batch shape is accepted; CORL works on ``[batch]``.
-
     Examples:
         >>> from torchrl.objectives import SoftUpdate
         >>> from prdc_torchrl.modules import make_qvalue
@@ -171,39 +141,6 @@ class AWACLoss(LossModule):
         torch.Size([8, 2])
     """
 
-    @dataclass
-    class _AcceptedKeys:
-        r"""Maintains default values for all configurable tensordict keys.
-
-        This class defines which tensordict keys can be set using
-        ``.set_keys(key_name=key_value)`` and their default values. The networks
-        read their own ``in_keys``, at the root for the current state and under
-        ``"next"`` for the next state.
-
-        Attributes:
-            action (NestedKey): the dataset action, scored by the actor's
-                log-density; also the key the Q networks read. Defaults to
-                ``"action"``.
-            state_action_value (NestedKey): where the Q networks write. Defaults to
-                ``"state_action_value"``.
-            reward (NestedKey): the reward, read under ``"next"``. Defaults to
-                ``"reward"``.
-            done (NestedKey): the end-of-trajectory flag, read under ``"next"``.
-                Defaults to ``"done"``.
-            terminated (NestedKey): the termination flag, read under ``"next"``,
-                which masks the bootstrap. Defaults to ``"terminated"``.
-        """
-
-        action: NestedKey = "action"
-        state_action_value: NestedKey = "state_action_value"
-        reward: NestedKey = "reward"
-        done: NestedKey = "done"
-        terminated: NestedKey = "terminated"
-
-    tensor_keys: _AcceptedKeys
-    default_keys = _AcceptedKeys
-    default_value_estimator = ValueEstimators.TD0
-    SUPPORTED_VALUE_ESTIMATORS = (ValueEstimators.TD0,)
     out_keys = [
         "loss_qvalue",
         "loss_actor",
@@ -213,13 +150,6 @@ class AWACLoss(LossModule):
         "weights",
         "log_prob",
     ]
-
-    actor_network: ProbabilisticTensorDictSequential
-    qvalue_network: TensorDictModule
-    actor_network_params: TensorDictParams
-    qvalue_network_params: TensorDictParams
-    target_actor_network_params: TensorDictParams
-    target_qvalue_network_params: TensorDictParams
 
     def __init__(
         self,
@@ -238,80 +168,18 @@ class AWACLoss(LossModule):
         super().__init__()
         # CORL has no target actor: the critic target samples the current policy.
         self.convert_to_functional(actor_network, "actor_network")
-        self.convert_to_functional(
-            qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True
+        self._init_critics(
+            qvalue_network, num_qvalue_nets, create_target_params=True,
+            loss_function=loss_function, reduction=reduction, deactivate_vmap=deactivate_vmap,
         )
-        self.num_qvalue_nets = num_qvalue_nets
         self.awac_lambda = awac_lambda
         self.exp_adv_max = exp_adv_max
-        self.loss_function = loss_function
-        self.reduction = "mean" if reduction is None else reduction
-        self.deactivate_vmap = deactivate_vmap
         low = torch.as_tensor(action_low, dtype=torch.get_default_dtype())
         high = torch.as_tensor(action_high, dtype=torch.get_default_dtype())
         if (low >= high).any():
             raise ValueError("action_low must be strictly lower than action_high.")
         self.register_buffer("action_low", low.clone())
         self.register_buffer("action_high", high.clone())
-        self._make_vmap()
-
-    def _make_vmap(self) -> None:
-        self._vmap_qvalue_networkN0 = _vmap_func(
-            self.qvalue_network,
-            (None, 0),
-            randomness=self.vmap_randomness,
-            pseudo_vmap=self.deactivate_vmap,
-        )
-
-    def _qvalue_observation_keys(self) -> list[NestedKey]:
-        action = unravel_key(self.tensor_keys.action)
-        return [key for key in self.qvalue_network.in_keys if unravel_key(key) != action]
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        keys = self.tensor_keys
-        state_keys = [*self.actor_network.in_keys, *self._qvalue_observation_keys()]
-        return list(
-            {
-                unravel_key(key)
-                for key in (
-                    keys.action,
-                    ("next", keys.reward),
-                    ("next", keys.done),
-                    ("next", keys.terminated),
-                    *state_keys,
-                    *[("next", key) for key in state_keys],
-                )
-            }
-        )
-
-    def make_value_estimator(self, value_type: ValueEstimators = None, **hyperparams):
-        r"""Builds the value estimator of the critic target; only TD(0) is supported.
-
-        The next-state value is handed to the estimator directly, so it needs no
-        value network. The discount is set here, e.g.
-        ``loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)``; TorchRL's
-        default ``gamma=0.99`` is CORL's (``TrainConfig.gamma``).
-        """
-        if value_type is None:
-            value_type = self.default_value_estimator
-        if isinstance(value_type, ValueEstimatorBase) or (
-            isinstance(value_type, type) and issubclass(value_type, ValueEstimatorBase)
-        ):
-            return LossModule.make_value_estimator(self, value_type, **hyperparams)
-        dispatch_value_estimator(
-            self,
-            value_type,
-            supported=self.SUPPORTED_VALUE_ESTIMATORS,
-            tensor_keys={
-                "reward": self.tensor_keys.reward,
-                "done": self.tensor_keys.done,
-                "terminated": self.tensor_keys.terminated,
-            },
-            value_network=None,
-            **hyperparams,
-        )
-        return self
 
     def _dist(self, tensordict: TensorDictBase):
         # Must run with the wanted parameters swapped into ``self.actor_network``.
@@ -331,37 +199,21 @@ class AWACLoss(LossModule):
         action = dist.rsample() if dist.has_rsample else dist.sample()
         return torch.maximum(torch.minimum(action, self.action_high), self.action_low)
 
-    def _ensemble_q(
-        self, tensordict: TensorDictBase, action: torch.Tensor, params: TensorDictBase
-    ) -> torch.Tensor:
-        r"""Q-values ``[E, *batch]`` of every critic at actions ``[*batch, d]``."""
-        inputs = tensordict.select(*self._qvalue_observation_keys(), strict=False)
-        inputs.set(self.tensor_keys.action, action)
-        q = self._vmap_qvalue_networkN0(inputs, params).get(self.tensor_keys.state_action_value)
-        return q.squeeze(-1)
-
     def qvalue_loss(
         self, tensordict: TensorDictBase
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         r"""The critics' TD(0) loss against the clipped double-Q target.
 
         Returns:
-            The loss and a dictionary with the detached ``"pred_value"``
-            (``[num_qvalue_nets, *batch]``) and ``"target_value"`` (``batch``).
+            The loss and the detached ``"pred_value"`` (``[num_qvalue_nets, *batch]``)
+            and ``"target_value"`` (``batch``).
         """
         with torch.no_grad():
             next_td = tensordict.get("next")
-            next_action = self.policy_sample(next_td)
-            next_q = self._ensemble_q(next_td, next_action, self.target_qvalue_network_params)
-            target = self.value_estimator.value_estimate(
-                tensordict, next_value=next_q.min(0).values.unsqueeze(-1)
-            ).squeeze(-1)
-        pred = self._ensemble_q(
-            tensordict, tensordict.get(self.tensor_keys.action), self.qvalue_network_params
-        )
-        loss = distance_loss(pred, target.expand_as(pred), self.loss_function).sum(0)
-        metadata = {"pred_value": pred.detach(), "target_value": target}
-        return self._reduce_loss(loss, tensordict), metadata
+            next_q = self._ensemble_q(
+                next_td, self.policy_sample(next_td), self.target_qvalue_network_params
+            )
+        return self.critic_loss(tensordict, next_q.min(0).values)
 
     def actor_loss(
         self, tensordict: TensorDictBase

@@ -10,25 +10,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import dispatch, TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.objectives import LossModule
-from torchrl.objectives.utils import (
-    _vmap_func,
-    dispatch_value_estimator,
-    distance_loss,
-    ValueEstimators,
-)
-from torchrl.objectives.value import ValueEstimatorBase
 
 from prdc_torchrl.modules.vae import ConditionalVAE
-from prdc_torchrl.objectives.functional import soft_clipped_value
+from prdc_torchrl.objectives._common import BehaviourVAE, TwinCriticLoss, VAEKeys
+from prdc_torchrl.objectives.functional import soft_clipped_value, vae_terms
 
 __all__ = ["BCQLoss", "BCQPolicy"]
 
 
-class BCQLoss(LossModule):
+class BCQLoss(BehaviourVAE, TwinCriticLoss):
     r"""Continuous BCQ (Fujimoto et al., ICML 2019) as a TorchRL loss module.
 
     Three losses, one per optimiser: the behaviour VAE :math:`G_\omega`, the
@@ -80,15 +73,11 @@ class BCQLoss(LossModule):
     Each loss reaches only its own parameters (VAE samples carry no gradient, the
     perturbation loss uses detached critics).
 
-    Training step, in the official order (sfujim/BCQ, ``continuous_BCQ/BCQ.py``,
-    ``BCQ.train``), each on the same batch and each followed by its optimiser's
-    step: :meth:`vae_loss`, :meth:`qvalue_loss`, :meth:`actor_loss`, then a
-    :class:`~torchrl.objectives.SoftUpdate` of both targets (``tau=0.005``,
-    every iteration). The official optimisers are Adam with ``lr=1e-3`` for the
-    perturbation network and the critics and Adam with PyTorch's default
-    (``lr=1e-3``) for the VAE, over ``loss.actor_network_params``,
-    ``loss.qvalue_network_params`` and ``loss.vae_network_params``; the batch
-    size is 100 (``continuous_BCQ/main.py``).
+    :class:`~prdc_torchrl.trainers.BCQStepper` steps the three in the official order
+    (sfujim/BCQ ``continuous_BCQ/BCQ.py``, ``BCQ.train``), then the
+    :class:`~torchrl.objectives.SoftUpdate` of both targets (``tau=0.005``). The
+    official schedule and where this module departs from the official code are in
+    ``docs/hyperparameters.md``.
 
     Args:
         actor_network (TensorDictModule): the perturbation network
@@ -113,13 +102,8 @@ class BCQLoss(LossModule):
             critic target. Defaults to ``10`` (sfujim/BCQ,
             ``continuous_BCQ/BCQ.py``: the next state is repeated 10 times).
         num_samples_act (int, optional): VAE samples per state when acting.
-            Defaults to ``10``: sfujim/BCQ ``BCQ.py`` at commit ``05c07fc``
-            ("updated to match latest version of paper", 2019-01-29) repeats the
-            state 10 times in ``select_action``; the current
-            ``continuous_BCQ/BCQ.py`` repeats it 100 times (since commit
-            ``254cfc8``, "Re-factor for Python3", 2020-03-19). The paper's
-            appendix could not be read while writing this, so the value it states
-            is not verified here.
+            Defaults to ``10`` (sfujim/BCQ ``BCQ.py`` at ``05c07fc``, "updated to match
+            latest version of paper"; 100 since ``254cfc8``).
         lmbda (float, optional): the weight :math:`\lambda` of the critics'
             minimum in the target. Defaults to ``0.75`` (sfujim/BCQ,
             ``continuous_BCQ/main.py``, ``--lmbda``).
@@ -129,26 +113,6 @@ class BCQLoss(LossModule):
             over the batch for the three losses; diagnostics are batch means.
         deactivate_vmap (bool, optional): evaluate the critics in a Python loop
             instead of :func:`torch.vmap`. Defaults to ``False``.
-
-    Differences from the reference implementation (sfujim/BCQ,
-    ``continuous_BCQ/BCQ.py`` and ``main.py``):
-        - Acting samples ``num_samples_act = 10`` candidates per state, as the
-          version committed "to match latest version of paper"; the current
-          official code samples 100.
-        - The official networks read raw states; here each network may carry the
-          dataset's normaliser (``normalizer=None`` reproduces the official input).
-        - Any action box :math:`[c - h, c + h]` is accepted; the official code
-          assumes ``[-max_action, max_action]``, the same map when symmetric.
-        - The official perturbation loss back-propagates into the VAE decoder and
-          the critic too; those gradients are zeroed before their own optimiser
-          steps, so detaching them here changes no update.
-        - The bootstrap is masked by ``("next", "terminated")``. The official
-          buffer stores ``done = 0`` at time-limit ends (``main.py``), which is the
-          same mask.
-        - Samples lead (``[samples, *batch, ...]``) and any batch shape is
-          accepted; the official code works on ``[batch]`` and one state when
-          acting.
-        - Optimisers, batch size and target updates are the trainer's (above).
 
     Examples:
         >>> from torch import nn
@@ -173,54 +137,14 @@ class BCQLoss(LossModule):
     """
 
     @dataclass
-    class _AcceptedKeys:
-        r"""Maintains default values for all configurable tensordict keys.
-
-        This class defines which tensordict keys can be set using
-        ``.set_keys(key_name=key_value)`` and their default values. The networks
-        read their own ``in_keys``, at the root for the current state and under
-        ``"next"`` for the next state.
-
-        Attributes:
-            action (NestedKey): the dataset action; also the key the perturbation
-                network reads its candidate from and writes its output to, the key
-                the Q networks read and the key the policy writes. Defaults to
-                ``"action"``.
-            observation (NestedKey): the observation given to the VAE. Defaults to
-                ``"observation"``.
-            state_action_value (NestedKey): where the Q networks write. Defaults to
-                ``"state_action_value"``.
-            reward (NestedKey): the reward, read under ``"next"``. Defaults to
-                ``"reward"``.
-            done (NestedKey): the end-of-trajectory flag, read under ``"next"``.
-                Defaults to ``"done"``.
-            terminated (NestedKey): the termination flag, read under ``"next"``,
-                which masks the bootstrap. Defaults to ``"terminated"``.
-        """
-
-        action: NestedKey = "action"
-        observation: NestedKey = "observation"
-        state_action_value: NestedKey = "state_action_value"
-        reward: NestedKey = "reward"
-        done: NestedKey = "done"
-        terminated: NestedKey = "terminated"
+    class _AcceptedKeys(TwinCriticLoss._AcceptedKeys, VAEKeys):
+        """Maintains default values for all configurable tensordict keys: the base loss's
+        and :class:`~prdc_torchrl.objectives._common.VAEKeys`'s ``observation``."""
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    default_value_estimator = ValueEstimators.TD0
-    SUPPORTED_VALUE_ESTIMATORS = (ValueEstimators.TD0,)
     out_keys = ["loss_vae", "loss_qvalue", "loss_actor", "recon_loss", "kl_loss",
                 "pred_value", "target_value", "q_actor"]
-
-    actor_network: TensorDictModule
-    qvalue_network: TensorDictModule
-    vae_network: ConditionalVAE
-    actor_network_params: TensorDictParams
-    qvalue_network_params: TensorDictParams
-    vae_network_params: TensorDictParams
-    target_actor_network_params: TensorDictParams
-    target_qvalue_network_params: TensorDictParams
-    target_vae_network_params: TensorDictParams
 
     def __init__(
         self,
@@ -238,81 +162,17 @@ class BCQLoss(LossModule):
     ) -> None:
         super().__init__()
         self.convert_to_functional(actor_network, "actor_network", create_target_params=True)
-        self.convert_to_functional(
-            qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True
+        self._init_critics(
+            qvalue_network, num_qvalue_nets, create_target_params=True,
+            loss_function=loss_function, reduction=reduction, deactivate_vmap=deactivate_vmap,
         )
         self.convert_to_functional(vae_network, "vae_network")
-        self.num_qvalue_nets = num_qvalue_nets
         self.num_samples_target = num_samples_target
         self.num_samples_act = num_samples_act
         self.lmbda = lmbda
-        self.loss_function = loss_function
-        self.reduction = "mean" if reduction is None else reduction
-        self.deactivate_vmap = deactivate_vmap
-        self._make_vmap()
 
-    def _make_vmap(self) -> None:
-        self._vmap_qvalue_networkN0 = _vmap_func(
-            self.qvalue_network,
-            (None, 0),
-            randomness=self.vmap_randomness,
-            pseudo_vmap=self.deactivate_vmap,
-        )
-
-    def _observation_keys(self, module: TensorDictModuleBase) -> list[NestedKey]:
-        action = unravel_key(self.tensor_keys.action)
-        return [key for key in module.in_keys if unravel_key(key) != action]
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        keys = self.tensor_keys
-        state_keys = [
-            keys.observation,
-            *self._observation_keys(self.actor_network),
-            *self._observation_keys(self.qvalue_network),
-        ]
-        return list(
-            {
-                unravel_key(key)
-                for key in (
-                    keys.action,
-                    ("next", keys.reward),
-                    ("next", keys.done),
-                    ("next", keys.terminated),
-                    *state_keys,
-                    *[("next", key) for key in state_keys],
-                )
-            }
-        )
-
-    def make_value_estimator(self, value_type: ValueEstimators = None, **hyperparams):
-        r"""Builds the value estimator of the critic target; only TD(0) is supported.
-
-        The next-state value is handed to the estimator directly, so it needs no
-        value network. The discount is set here, e.g.
-        ``loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)``; TorchRL's
-        default ``gamma=0.99`` is the official one (sfujim/BCQ,
-        ``continuous_BCQ/main.py``, ``--discount``).
-        """
-        if value_type is None:
-            value_type = self.default_value_estimator
-        if isinstance(value_type, ValueEstimatorBase) or (
-            isinstance(value_type, type) and issubclass(value_type, ValueEstimatorBase)
-        ):
-            return LossModule.make_value_estimator(self, value_type, **hyperparams)
-        dispatch_value_estimator(
-            self,
-            value_type,
-            supported=self.SUPPORTED_VALUE_ESTIMATORS,
-            tensor_keys={
-                "reward": self.tensor_keys.reward,
-                "done": self.tensor_keys.done,
-                "terminated": self.tensor_keys.terminated,
-            },
-            value_network=None,
-            **hyperparams,
-        )
-        return self
+    def _state_keys(self) -> list[NestedKey]:
+        return [self.tensor_keys.observation, *super()._state_keys()]
 
     def perturbed_samples(
         self,
@@ -346,21 +206,6 @@ class BCQLoss(LossModule):
             perturbed = self.actor_network(inputs).get(self.tensor_keys.action)
         return perturbed, sampled
 
-    def _critic_inputs(self, tensordict: TensorDictBase, action: torch.Tensor) -> TensorDictBase:
-        # Critic inputs for actions ``[n, *batch, d]``: the states expanded along n.
-        inputs = tensordict.select(*self._observation_keys(self.qvalue_network), strict=False)
-        inputs = inputs.expand(action.shape[0], *inputs.batch_size)
-        inputs.set(self.tensor_keys.action, action)
-        return inputs
-
-    def _ensemble_q(
-        self, tensordict: TensorDictBase, action: torch.Tensor, params: TensorDictBase
-    ) -> torch.Tensor:
-        r"""Q-values ``[E, n, *batch]`` of every critic at actions ``[n, *batch, d]``."""
-        inputs = self._critic_inputs(tensordict, action)
-        q = self._vmap_qvalue_networkN0(inputs, params).get(self.tensor_keys.state_action_value)
-        return q.squeeze(-1)
-
     def first_q(
         self, tensordict: TensorDictBase, action: torch.Tensor, params: TensorDictBase
     ) -> torch.Tensor:
@@ -371,7 +216,9 @@ class BCQLoss(LossModule):
             action (torch.Tensor): the actions, samples leading.
             params (TensorDictBase): stacked critic parameters; only the first is used.
         """
-        inputs = self._critic_inputs(tensordict, action)
+        inputs = tensordict.select(*self._observation_keys(self.qvalue_network), strict=False)
+        inputs = inputs.expand(action.shape[0], *inputs.batch_size)
+        inputs.set(self.tensor_keys.action, action)
         with params[0].to_module(self.qvalue_network, preserve_module_state=False):
             q = self.qvalue_network(inputs).get(self.tensor_keys.state_action_value)
         return q.squeeze(-1)
@@ -388,9 +235,7 @@ class BCQLoss(LossModule):
         observation = tensordict.get(self.tensor_keys.observation)
         action = tensordict.get(self.tensor_keys.action)
         with self.vae_network_params.to_module(self.vae_network, preserve_module_state=False):
-            recon, mean, std = self.vae_network(observation, action)
-        recon_loss = (recon - action).pow(2).mean(-1)
-        kl = -0.5 * (1 + std.pow(2).log() - mean.pow(2) - std.pow(2)).mean(-1)
+            recon_loss, kl = vae_terms(self.vae_network, observation, action)
         loss = self._reduce_loss(recon_loss + 0.5 * kl, tensordict)
         return loss, {"recon_loss": recon_loss.detach(), "kl_loss": kl.detach()}
 
@@ -409,21 +254,7 @@ class BCQLoss(LossModule):
                 next_td, self.num_samples_target, self.target_actor_network_params
             )
             next_q = self._ensemble_q(next_td, next_action, self.target_qvalue_network_params)
-            next_value = soft_clipped_value(next_q, self.lmbda)
-            target = self.value_estimator.value_estimate(
-                tensordict, next_value=next_value.unsqueeze(-1)
-            ).squeeze(-1)
-        pred = (
-            self._vmap_qvalue_networkN0(
-                tensordict.select(*self.qvalue_network.in_keys, strict=False),
-                self.qvalue_network_params,
-            )
-            .get(self.tensor_keys.state_action_value)
-            .squeeze(-1)
-        )
-        loss = distance_loss(pred, target.expand_as(pred), self.loss_function).sum(0)
-        metadata = {"pred_value": pred.detach(), "target_value": target}
-        return self._reduce_loss(loss, tensordict), metadata
+        return self.critic_loss(tensordict, soft_clipped_value(next_q, self.lmbda))
 
     def actor_loss(
         self, tensordict: TensorDictBase

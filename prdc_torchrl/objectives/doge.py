@@ -15,10 +15,13 @@ from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.objectives import TD3Loss
 
+from prdc_torchrl.objectives._common import TD3QValueLoss, policy_and_first_q
+from prdc_torchrl.objectives._torchrl import priority_weight
+
 __all__ = ["DOGELoss"]
 
 
-class DOGELoss(TD3Loss):
+class DOGELoss(TD3QValueLoss, TD3Loss):
     r"""DOGE loss: TD3 whose actor is constrained by a learned distance to the data.
 
     Three networks are trained besides the multiplier :math:`\lambda`:
@@ -68,40 +71,10 @@ class DOGELoss(TD3Loss):
       lr=3e-4)``; an adaptive optimiser (Adam) would change the dynamics. The clip is
       applied before every use of :math:`\lambda`.
 
-    Training, as the official code does it (``RL_algos/doge.py``, ``learn``), for
-    ``1e6`` iterations ``t = 1, 2, ...`` of batch 256:
-
-    1. a critic step on ``value_loss`` (Adam, ``lr=3e-4`` on locomotion,
-       ``1e-3`` on AntMaze);
-    2. while ``t <= distance_steps`` (``1e5`` on locomotion, ``1e6``, i.e. always, on
-       AntMaze), a distance step on :meth:`distance_loss` (Adam, ``lr=1e-3`` on
-       locomotion, ``1e-4`` on AntMaze). The distance function is not pretrained: it
-       learns alongside the critic and the actor;
-    3. when ``t % 2 == 0`` (``policy_freq``): a multiplier step on
-       :meth:`lmbda_loss` (SGD, ``lr=3e-4``), then an actor step on
-       :meth:`actor_loss` (Adam, ``lr=3e-4``), which thus sees the updated
-       :math:`\lambda`, then a soft update of both targets
-       (:class:`~torchrl.objectives.SoftUpdate`, ``tau=0.005``).
-
-    Learning rates and step counts are ``train_distance_mujoco.py`` and
-    ``train_distance_antmaze.py``'s. ``forward`` evaluates the four losses at the same
-    parameters; summing and stepping them together is not the official order.
-
-    Only the official code was read for this module (the paper's method and appendix
-    sections were not available), so every default and step above is the code's.
-
-    Differences from the reference implementation:
-        - The official actor loss backpropagates into the critic and the distance
-          network too; those gradients are zeroed before their own steps, so using
-          them detached here gives the same updates.
-        - The negatives are drawn relative to the action box (``bounds`` or
-          ``action_spec``); the official ``(rand - 0.5) * 3`` assumes the box
-          :math:`[-1, 1]^d`, for which both agree.
-        - Dead code of the official file is left out: a second multiplier with its
-          own Adam optimiser that no loss uses, and the ``negative_policy`` and
-          ``strong_contrastive`` options.
-        - ``forward`` does not write ``td_error`` into the input batch, as
-          :class:`~torchrl.objectives.TD3Loss` does; the batch is left untouched.
+    :class:`~prdc_torchrl.trainers.DOGEStepper` steps them in the official order
+    (Facebear-ljx/DOGE ``RL_algos/doge.py``, ``learn``); ``forward`` evaluates the four
+    losses at the same parameters. The official schedule and where this module departs
+    from the official code are in ``docs/hyperparameters.md``.
 
     Args:
         actor_network (TensorDictModule): the deterministic actor; it reads the
@@ -138,23 +111,12 @@ class DOGELoss(TD3Loss):
             these three are those of ``RL_algos/doge.py``, whose action bound is 1.
 
     Examples:
-        >>> from torch import nn
         >>> from tensordict import TensorDict
-        >>> from tensordict.nn import TensorDictModule
         >>> from torchrl.objectives import SoftUpdate
+        >>> from prdc_torchrl.modules import make_actor, make_qvalue
         >>> from prdc_torchrl.modules.doge import make_distance_network
-        >>> class Critic(nn.Module):
-        ...     def __init__(self):
-        ...         super().__init__()
-        ...         self.net = nn.Linear(3, 1)
-        ...     def forward(self, observation, action):
-        ...         return self.net(torch.cat([observation, action], -1))
-        >>> actor = TensorDictModule(
-        ...     nn.Sequential(nn.Linear(2, 1), nn.Tanh()), ["observation"], ["action"]
-        ... )
-        >>> critic = TensorDictModule(
-        ...     Critic(), ["observation", "action"], ["state_action_value"]
-        ... )
+        >>> actor = make_actor(2, 1, normalizer=None, hidden=(8,))
+        >>> critic = make_qvalue(2, 1, normalizer=None, hidden=(8,))
         >>> distance = make_distance_network(2, 1, normalizer=None, hidden=(8,))
         >>> loss = DOGELoss(actor, critic, distance, bounds=(-1.0, 1.0))
         >>> target_updater = SoftUpdate(loss, tau=0.005)
@@ -343,18 +305,8 @@ class DOGELoss(TD3Loss):
             ``distance_data`` and ``q_actor``, and ``q_weight``
             (:math:`\alpha / \operatorname{mean}|Q_1|`).
         """
-        weights = self._maybe_get_priority_weight(tensordict)
-        actor_td = tensordict.select(*self.actor_network.in_keys, strict=False)
-        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
-            actor_td = self.actor_network(actor_td)
-        policy_action = actor_td.get(self.tensor_keys.action)
-        critic_td = actor_td.select(*self.qvalue_network.in_keys, strict=False)
-        with self._cached_detach_qvalue_network_params[0].to_module(
-            self.qvalue_network, preserve_module_state=False
-        ):
-            q_actor = (
-                self.qvalue_network(critic_td).get(self.tensor_keys.state_action_value).squeeze(-1)
-            )
+        weights = priority_weight(self, tensordict)
+        policy_action, q_actor = policy_and_first_q(self, tensordict)
         q_weight = self.alpha / q_actor.abs().mean().detach()
         constraint, distance_data = self._constraint(tensordict, policy_action)
         lmbda = self._clamped_lmbda().detach()
@@ -401,14 +353,6 @@ class DOGELoss(TD3Loss):
             "lmbda": self.lmbda.detach().clone(),
         }
 
-    def value_loss(
-        self, tensordict: TensorDictBase
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        r""":class:`~torchrl.objectives.TD3Loss`'s critic loss, with ``td_error`` detached."""
-        loss, metadata = super().value_loss(tensordict)
-        metadata["td_error"] = metadata["td_error"].detach()
-        return loss, metadata
-
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         r"""Computes the four losses and the diagnostics for one batch.
@@ -420,7 +364,7 @@ class DOGELoss(TD3Loss):
             ``distance_target``, ``q_actor``, ``pred_value``, ``next_state_value`` and
             ``target_value``.
         """
-        loss_qvalue, value_meta = self.value_loss(tensordict)
+        loss_qvalue, value_meta = self.qvalue_loss(tensordict)
         loss_distance, distance_meta = self.distance_loss(tensordict)
         loss_actor, actor_meta = self.actor_loss(tensordict)
         constraint = actor_meta.pop("constraint")

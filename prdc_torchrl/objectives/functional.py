@@ -1,11 +1,11 @@
-r"""Functions that several losses share: BEAR's MMD and the soft-clipped double Q
-of BEAR and BCQ."""
+r"""Functions that several losses share: BEAR's MMD, the soft-clipped double Q of BEAR
+and BCQ, and the behaviour VAE's loss terms of BCQ, BEAR and SPOT."""
 
 from __future__ import annotations
 
 import torch
 
-__all__ = ["KERNELS", "bear_mmd", "soft_clipped_value"]
+__all__ = ["KERNELS", "bear_mmd", "soft_clipped_value", "vae_kl", "vae_terms"]
 
 #: The MMD kernels of :func:`bear_mmd`.
 KERNELS = ("laplacian", "gaussian")
@@ -99,3 +99,32 @@ def soft_clipped_value(q: torch.Tensor, lmbda: float = 0.75) -> torch.Tensor:
     """
     mixed = lmbda * q.min(0).values + (1.0 - lmbda) * q.max(0).values
     return mixed.max(0).values
+
+
+def vae_kl(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    r"""The KL divergence of :math:`\mathcal{N}(\mu, \sigma^2)` from :math:`\mathcal{N}(0, I)`,
+    averaged (not summed) over the latent dimensions, as the official BCQ, BEAR and SPOT
+    codes do.
+
+    .. math::
+
+        \overline{\mathrm{KL}} = -\frac{1}{2L}\sum_{l=1}^{L}
+        \big(1 + \log\sigma_l^2 - \mu_l^2 - \sigma_l^2\big).
+
+    Examples:
+        >>> vae_kl(torch.ones(3, 2), torch.ones(3, 2))  # (0 + 1) / 2 per dimension
+        tensor([0.5000, 0.5000, 0.5000])
+    """
+    return -0.5 * (1 + std.pow(2).log() - mean.pow(2) - std.pow(2)).mean(-1)
+
+
+def vae_terms(vae, observation: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The behaviour VAE's per-sample reconstruction MSE and KL term.
+
+    With :math:`(\tilde a, \mu, \sigma) = G(s, a)`, the pair
+    :math:`\big(\frac{1}{d}\|\tilde a - a\|^2,\ \overline{\mathrm{KL}}\big)`
+    (:func:`vae_kl`); BCQ and BEAR minimise the first plus half the second, SPOT plus
+    :math:`\beta` times it. ``vae`` runs with whatever parameters it holds.
+    """
+    recon, mean, std = vae(observation, action)
+    return (recon - action).pow(2).mean(-1), vae_kl(mean, std)

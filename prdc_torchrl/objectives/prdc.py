@@ -11,7 +11,10 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import TD3BCLoss
 
-__all__ = ["PRDCLoss", "NeighborSearch"]
+from prdc_torchrl.objectives._common import policy_and_first_q
+from prdc_torchrl.objectives._torchrl import priority_weight
+
+__all__ = ["NeighborSearch", "PRDCLoss", "search"]
 
 
 class NeighborSearch(Protocol):
@@ -30,13 +33,30 @@ class NeighborSearch(Protocol):
         ...
 
 
-class PRDCLoss(TD3BCLoss):
-    r"""PRDC loss (Ran et al., ICML 2023): TD3+BC whose BC target is the dataset neighbour.
+@torch.compiler.disable
+def search(
+    neighbors: NeighborSearch,
+    observation: torch.Tensor,
+    action: torch.Tensor,
+    index: torch.Tensor | None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The neighbour actions and distances of ``neighbors.query``, outside any compiled graph.
 
-    The critic loss is exactly :class:`~torchrl.objectives.TD3BCLoss`'s (twin Q,
-    target policy smoothing with clipped noise). Only the actor loss changes: for
-    each state :math:`s` of the batch, :math:`\hat a` is the action of the dataset
-    pair nearest to :math:`(\beta z(s)) \oplus \pi(s)` and
+    The exact search branches on data and changes its work from call to call, so
+    :func:`torch.compile` runs it as one opaque eager step instead of tracing it
+    (a compiled update breaks its graph here and nowhere else in this package).
+    """
+    found = neighbors.query(observation, action, index)
+    keys = neighbors.tensor_keys
+    return found.get(keys.action), found.get(keys.distance)
+
+
+class PRDCLoss(TD3BCLoss):
+    r"""PRDC (Ran et al., ICML 2023): TD3+BC whose behaviour-cloning target is a dataset neighbour.
+
+    The critic loss is :class:`~torchrl.objectives.TD3BCLoss`'s. The actor loss, for
+    the states :math:`s` of the batch and :math:`\hat a` the action of the dataset
+    pair nearest to :math:`(\beta z(s)) \oplus \pi(s)`, is
 
     .. math::
 
@@ -44,54 +64,48 @@ class PRDCLoss(TD3BCLoss):
         \qquad \lambda = \frac{\alpha}{\operatorname{mean}|Q_1(s, \pi(s))|}
         \text{ (detached)}.
 
-    The actor runs once per actor step: the search takes :math:`\pi(s)` detached, and
-    the gradient flows through :math:`\pi(s)` in both terms, as in the official code.
+    The actor runs once; the search takes :math:`\pi(s)` detached and the gradient
+    flows through :math:`\pi(s)` in both terms. Under :func:`torch.compile` the search
+    is one opaque step (:func:`search`). ``forward`` returns both losses; the official
+    order steps the critic every call and the actor and the targets
+    (:class:`~torchrl.objectives.SoftUpdate`, ``tau=0.005``) every second call, as
+    :class:`~prdc_torchrl.trainers.TD3Stepper` does.
 
-    Delayed updates: like :class:`~torchrl.objectives.TD3BCLoss`, ``forward`` returns
-    both losses every call. The official algorithm steps the critic every call and the
-    actor and the targets (:class:`~torchrl.objectives.SoftUpdate`, ``tau=0.005``)
-    every ``policy_freq = 2`` calls. TorchRL's
-    :class:`~torchrl.trainers.algorithms.td3.TD3OptimizationStepper` cannot drive this
-    loss as is: it calls ``value_loss`` (this family names it ``qvalue_loss``) and its
-    target-updater hook runs after every critic step rather than after each actor
-    step. :class:`~prdc_torchrl.trainers.TD3Stepper` does both as the official code
-    does.
+    Where it departs from ``TD3BCLoss``'s defaults: ``loss_function="l2"``, the MSE
+    of the official code (LAMDA-RL/PRDC, built on sfujim/TD3_BC ``TD3_BC.py``:
+    ``F.mse_loss``) where TorchRL defaults to ``"smooth_l1"``. The other defaults are
+    already the paper's (appendix, "Full hyper-parameters setting of PRDC"):
+    ``alpha=2.5``, ``policy_noise=0.2``, ``noise_clip=0.5``, twin critics, target
+    actor and critics. ``policy_noise`` and ``noise_clip`` are absolute, the official
+    values times ``max_action``, so they are the paper's with actions in
+    :math:`[-1, 1]`.
+
+    Keys: like ``TD3BCLoss``'s, they follow the networks' ``in_keys``. The search's
+    state is the actor's ``in_key`` (``tensor_keys.observation``; ``set_keys`` names
+    another, and must when the actor reads several entries).
 
     Args:
-        actor_network (TensorDictModule): the deterministic actor; it reads the
-            observation and writes ``tensor_keys.action``.
+        actor_network (TensorDictModule): the deterministic actor, writing
+            ``tensor_keys.action``.
         qvalue_network (TensorDictModule): the Q network, duplicated
-            ``num_qvalue_nets`` times; it writes ``tensor_keys.state_action_value``.
+            ``num_qvalue_nets`` times, writing ``tensor_keys.state_action_value``.
 
     Keyword Args:
         neighbors (NeighborSearch): the search, usually the
             :class:`~prdc_torchrl.NearestNeighborTransform` attached to the dataset's
-            replay buffer. A transform passed here is part of this module's
-            ``state_dict`` (its beta, normaliser, backend and k).
-        **kwargs: every other keyword argument of
-            :class:`~torchrl.objectives.TD3BCLoss` (``bounds`` or ``action_spec``,
-            ``alpha``, ``policy_noise``, ``noise_clip``, ``loss_function``, ...).
-            TorchRL's default ``loss_function`` is ``"smooth_l1"``; the official
-            critic loss is ``"l2"``.
+            replay buffer; its beta, normaliser, backend and k are part of this
+            module's ``state_dict``.
+        loss_function (str): the critic's distance. Defaults to ``"l2"``.
+        **kwargs: every other keyword of :class:`~torchrl.objectives.TD3BCLoss`
+            (``action_spec`` or ``bounds``, ``alpha``, ``policy_noise``, ...).
 
     Examples:
-        >>> from torch import nn
         >>> from tensordict import TensorDict
-        >>> from tensordict.nn import TensorDictModule
         >>> from torchrl.objectives import SoftUpdate
+        >>> from prdc_torchrl.modules import make_actor, make_qvalue
         >>> from prdc_torchrl import NearestNeighborTransform
-        >>> class Critic(nn.Module):
-        ...     def __init__(self):
-        ...         super().__init__()
-        ...         self.net = nn.Linear(3, 1)
-        ...     def forward(self, observation, action):
-        ...         return self.net(torch.cat([observation, action], -1))
-        >>> actor = TensorDictModule(
-        ...     nn.Sequential(nn.Linear(2, 1), nn.Tanh()), ["observation"], ["action"]
-        ... )
-        >>> critic = TensorDictModule(
-        ...     Critic(), ["observation", "action"], ["state_action_value"]
-        ... )
+        >>> actor = make_actor(2, 1, normalizer=None, hidden=(8,))
+        >>> critic = make_qvalue(2, 1, normalizer=None, hidden=(8,))
         >>> data = TensorDict(
         ...     observation=torch.randn(8, 2), action=torch.rand(8, 1) * 2 - 1,
         ...     next=TensorDict(observation=torch.randn(8, 2), reward=torch.ones(8, 1),
@@ -100,8 +114,7 @@ class PRDCLoss(TD3BCLoss):
         ...     batch_size=[8],
         ... )
         >>> neighbors = NearestNeighborTransform(beta=2.0).build(data)
-        >>> loss = PRDCLoss(actor, critic, neighbors=neighbors, bounds=(-1.0, 1.0),
-        ...                 loss_function="l2")
+        >>> loss = PRDCLoss(actor, critic, neighbors=neighbors, bounds=(-1.0, 1.0))
         >>> target_updater = SoftUpdate(loss, tau=0.005)
         >>> out = loss(data)
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
@@ -112,18 +125,14 @@ class PRDCLoss(TD3BCLoss):
     class _AcceptedKeys(TD3BCLoss._AcceptedKeys):
         """Maintains default values for all configurable tensordict keys.
 
-        Adds to :class:`~torchrl.objectives.TD3BCLoss`'s keys (``action``,
-        ``state_action_value``, ``priority``, ``reward``, ``done``, ``terminated``,
-        ``priority_weight``):
+        Adds to :class:`~torchrl.objectives.TD3BCLoss`'s keys:
 
         Attributes:
-            observation (NestedKey): the state passed to the neighbour search.
-                Defaults to ``"observation"``.
-            index (NestedKey): the batch rows' positions in the dataset, written by
-                :class:`~torchrl.data.TensorDictReplayBuffer`; handed to the search,
-                which may use them to skip work (``state_candidates`` of
-                :class:`~prdc_torchrl.NearestNeighborTransform`). Defaults to
-                ``"index"``.
+            observation (NestedKey): the state handed to the search. Defaults to the
+                actor's ``in_key`` (``"observation"`` when it reads several).
+            index (NestedKey): the batch rows' dataset positions, which
+                :class:`~torchrl.data.TensorDictReplayBuffer` writes; the search may
+                use them to skip work. Optional in the batch. Defaults to ``"index"``.
         """
 
         observation: NestedKey = "observation"
@@ -149,51 +158,48 @@ class PRDCLoss(TD3BCLoss):
         qvalue_network: TensorDictModule,
         *,
         neighbors: NeighborSearch,
+        loss_function: str = "l2",
         **kwargs,
     ) -> None:
-        super().__init__(actor_network, qvalue_network, **kwargs)
+        super().__init__(actor_network, qvalue_network, loss_function=loss_function, **kwargs)
         self.neighbors = neighbors
+        actor_keys = list(self.actor_network.in_keys)
+        if len(actor_keys) == 1:
+            self.set_keys(observation=actor_keys[0])
+
+    def _set_in_keys(self) -> None:
+        super()._set_in_keys()
+        self._in_keys = list({*self._in_keys, self.tensor_keys.observation, self.tensor_keys.index})
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        r"""The PRDC actor loss.
-
-        :class:`~torchrl.objectives.TD3BCLoss`'s actor loss with the batch action
-        replaced by the neighbour's, so that its ``bc_loss`` is PRDC's ``dc_loss``,
-        with one saving: only :math:`Q_1`, the one the loss uses, is evaluated.
-        ``TD3BCLoss`` evaluates every critic of the ensemble and keeps the first; the
-        numbers are the same (bit for bit with ``deactivate_vmap=True``).
+        r"""The PRDC actor loss, with only :math:`Q_1` evaluated (``TD3BCLoss``
+        evaluates every critic and keeps the first: the same numbers).
 
         Returns:
-            the differentiable loss and a dict of detached diagnostics: ``dc_loss``,
-            ``lmbd``, ``nn_distance`` (mean :math:`d^\beta_\mathcal{D}`) and
-            ``q_actor`` (mean :math:`Q_1(s, \pi(s))`).
+            the differentiable loss and the detached ``dc_loss``, ``lmbd``,
+            ``nn_distance`` (mean :math:`d^\beta_\mathcal{D}`) and ``q_actor`` (mean
+            :math:`Q_1(s, \pi(s))`).
         """
-        weights = self._maybe_get_priority_weight(tensordict)
-        actor_td = tensordict.select(*self.actor_network.in_keys, strict=False)
-        with self.actor_network_params.to_module(
-            self.actor_network, preserve_module_state=False
-        ):
-            actor_td = self.actor_network(actor_td)
-        action = actor_td.get(self.tensor_keys.action)
-        found = self.neighbors.query(
-            tensordict.get(self.tensor_keys.observation),
-            action.detach(),
+        observation = tensordict.get(self.tensor_keys.observation, None)
+        if observation is None:
+            raise KeyError(
+                f"{type(self).__name__}: the batch has no {self.tensor_keys.observation!r} "
+                "entry, the state the neighbour search reads (tensor_keys.observation); its "
+                f"entries are {', '.join(sorted(map(str, tensordict.keys(True, True))))}. Name the state "
+                "entry with loss.set_keys(observation=...)."
+            )
+        weights = priority_weight(self, tensordict)
+        action, q_actor = policy_and_first_q(self, tensordict)
+        nn_action, distance = search(
+            self.neighbors, observation, action.detach(),
             tensordict.get(self.tensor_keys.index, None),
         )
-        keys = self.neighbors.tensor_keys
-        critic_td = actor_td.select(*self.qvalue_network.in_keys, strict=False)
-        with self._cached_detach_qvalue_network_params[0].to_module(
-            self.qvalue_network, preserve_module_state=False
-        ):
-            q_actor = (
-                self.qvalue_network(critic_td).get(self.tensor_keys.state_action_value).squeeze(-1)
-            )
-        dc_loss = torch.nn.functional.mse_loss(action, found.get(keys.action))
+        dc_loss = torch.nn.functional.mse_loss(action, nn_action)
         lmbd = self.alpha / q_actor.abs().mean().detach()
         loss = self._reduce_loss(-lmbd * q_actor + dc_loss, tensordict=tensordict, weights=weights)
         return loss, {
             "dc_loss": dc_loss.detach(),
             "lmbd": lmbd,
-            "nn_distance": found.get(keys.distance).mean(),
+            "nn_distance": distance.mean(),
             "q_actor": q_actor.detach().mean(),
         }

@@ -11,30 +11,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import dispatch, TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import TD3Loss
 
 from prdc_torchrl.modules.vae import ConditionalVAE
+from prdc_torchrl.objectives._common import BehaviourVAE, TD3QValueLoss, policy_and_first_q, VAEKeys
+from prdc_torchrl.objectives._torchrl import priority_weight
+from prdc_torchrl.objectives.functional import vae_kl, vae_terms
 
-__all__ = ["SPOTLoss", "vae_kl", "vae_negative_elbo"]
-
-
-def vae_kl(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
-    r"""The KL divergence of :math:`\mathcal{N}(\mu, \sigma^2)` from :math:`\mathcal{N}(0, I)`,
-    averaged (not summed) over the latent dimensions, as thuml/SPOT's ``vae.py`` does.
-
-    .. math::
-
-        \overline{\mathrm{KL}} = -\frac{1}{2L}\sum_{l=1}^{L}
-        \big(1 + \log\sigma_l^2 - \mu_l^2 - \sigma_l^2\big).
-
-    Examples:
-        >>> vae_kl(torch.ones(3, 2), torch.ones(3, 2))  # (0 + 1) / 2 per dimension
-        tensor([0.5000, 0.5000, 0.5000])
-    """
-    return -0.5 * (1 + 2 * std.log() - mean.pow(2) - std.pow(2)).mean(-1)
+__all__ = ["SPOTLoss", "vae_negative_elbo"]
 
 
 def vae_negative_elbo(
@@ -76,7 +63,7 @@ def vae_negative_elbo(
     return recon_error + beta * vae_kl(mean, std)
 
 
-class SPOTLoss(TD3Loss):
+class SPOTLoss(BehaviourVAE, TD3QValueLoss, TD3Loss):
     r"""SPOT loss: TD3 with a density-based support regulariser on the actor.
 
     The critic loss is exactly :class:`~torchrl.objectives.TD3Loss`'s ``value_loss``
@@ -95,41 +82,12 @@ class SPOTLoss(TD3Loss):
     the actor's parameters only and the VAE is loaded, put in ``eval`` mode and never
     stepped again (thuml/SPOT, ``main.py``).
 
-    Training, as the official code does it:
-
-    1. Pretraining: :meth:`vae_loss` with Adam (``lr=1e-3``, no weight decay), batch
-       256, for ``1e5`` steps (thuml/SPOT, ``train_vae.py``: ``--lr``,
-       ``--num_iters``, ``--batch_size``).
-    2. Offline RL, ``1e6`` steps (``main.py``, ``--max_timesteps``), batch 256. Every
-       step: one critic step on ``value_loss`` (Adam, ``lr=3e-4``). Every
-       ``policy_freq = 2`` steps: one actor step on :meth:`actor_loss` (Adam,
-       ``actor_lr``: ``3e-4`` on locomotion, ``1e-4`` on AntMaze), then a soft update
-       of both targets (:class:`~torchrl.objectives.SoftUpdate`, ``tau=0.005``).
-
-    ``forward`` returns ``loss_actor`` and ``loss_qvalue`` only: a trainer that sums
-    every ``loss_*`` entry must not keep training the frozen VAE.
-
-    Only the official code was read for this module (the paper's method and appendix
-    sections were not available), so every default and step above is the code's.
-
-    Differences from the reference implementation:
-        - Only the ELBO estimator is implemented: ``iwae`` defaults to ``False`` in
-          ``main.py`` and no offline config sets it.
-        - The :math:`S` latent draws are laid out ``[S, *batch]`` (``[batch, S]``
-          officially): the same distribution, another random stream.
-        - ``forward`` does not write ``td_error`` into the input batch, as
-          :class:`~torchrl.objectives.TD3Loss` does; the batch is left untouched.
-        - ``policy_noise`` and ``noise_clip`` are absolute here; ``main.py``
-          multiplies them by ``max_action``, so pass scaled values when the action
-          bound is not 1.
-        - Network choices stay outside the loss: the official actor has dropout 0.1
-          on locomotion (``main.py``, ``--actor_dropout``) and 0 on AntMaze, which
-          also uses a uniform last-layer init (``actor_init_w=1e-3``,
-          ``critic_init_w=3e-3``, ``configs/offline/antmaze-*.yml``).
-        - The official run stops when the mean :math:`Q` exceeds :math:`10^4`; that
-          belongs to the trainer, not to the loss.
-        - The fine-tuning schedule of :math:`\lambda` (``lambd_cool``) is not
-          implemented: it is used online only (``train_online``).
+    :class:`~prdc_torchrl.trainers.SPOTStepper` pretrains the VAE with :meth:`vae_loss`,
+    then steps the critic every call and the actor and the targets every second call
+    (thuml/SPOT ``train_vae.py``, ``SPOT.py``). ``forward`` returns ``loss_actor`` and
+    ``loss_qvalue`` only: a trainer that sums every ``loss_*`` entry must not keep
+    training the frozen VAE. The official schedule and where this module departs from
+    the official code are in ``docs/hyperparameters.md``.
 
     Args:
         actor_network (TensorDictModule): the deterministic actor; it reads the
@@ -164,22 +122,11 @@ class SPOTLoss(TD3Loss):
             these three are thuml/SPOT's (``SPOT.py``, ``main.py``).
 
     Examples:
-        >>> from torch import nn
         >>> from tensordict import TensorDict
-        >>> from tensordict.nn import TensorDictModule
         >>> from torchrl.objectives import SoftUpdate
-        >>> class Critic(nn.Module):
-        ...     def __init__(self):
-        ...         super().__init__()
-        ...         self.net = nn.Linear(3, 1)
-        ...     def forward(self, observation, action):
-        ...         return self.net(torch.cat([observation, action], -1))
-        >>> actor = TensorDictModule(
-        ...     nn.Sequential(nn.Linear(2, 1), nn.Tanh()), ["observation"], ["action"]
-        ... )
-        >>> critic = TensorDictModule(
-        ...     Critic(), ["observation", "action"], ["state_action_value"]
-        ... )
+        >>> from prdc_torchrl.modules import make_actor, make_qvalue
+        >>> actor = make_actor(2, 1, normalizer=None, hidden=(8,))
+        >>> critic = make_qvalue(2, 1, normalizer=None, hidden=(8,))
         >>> loss = SPOTLoss(actor, critic, ConditionalVAE(2, 1, num_cells=(8,)),
         ...                 lambd=0.1, bounds=(-1.0, 1.0))
         >>> target_updater = SoftUpdate(loss, tau=0.005)
@@ -197,20 +144,9 @@ class SPOTLoss(TD3Loss):
     """
 
     @dataclass
-    class _AcceptedKeys(TD3Loss._AcceptedKeys):
-        """Maintains default values for all configurable tensordict keys.
-
-        Adds to :class:`~torchrl.objectives.TD3Loss`'s keys (``action``,
-        ``state_action_value``, ``priority``, ``reward``, ``done``, ``terminated``,
-        ``priority_weight``; ``action`` is the dataset action, also the key the actor
-        writes and the Q network reads):
-
-        Attributes:
-            observation (NestedKey): the observation given to the VAE. Defaults to
-                ``"observation"``.
-        """
-
-        observation: NestedKey = "observation"
+    class _AcceptedKeys(TD3Loss._AcceptedKeys, VAEKeys):
+        """Maintains default values for all configurable tensordict keys: the base loss's
+        and :class:`~prdc_torchrl.objectives._common.VAEKeys`'s ``observation``."""
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -223,10 +159,6 @@ class SPOTLoss(TD3Loss):
         "next_state_value",
         "target_value",
     ]
-
-    vae_network: ConditionalVAE
-    vae_network_params: TensorDictParams
-    target_vae_network_params: TensorDictParams
 
     def __init__(
         self,
@@ -272,9 +204,7 @@ class SPOTLoss(TD3Loss):
         observation = tensordict.get(self.tensor_keys.observation)
         action = tensordict.get(self.tensor_keys.action)
         with self.vae_network_params.to_module(self.vae_network, preserve_module_state=False):
-            recon, mean, std = self.vae_network(observation, action)
-        recon_loss = (recon - action).pow(2).mean(-1)
-        kl = vae_kl(mean, std)
+            recon_loss, kl = vae_terms(self.vae_network, observation, action)
         loss = self._reduce_loss(recon_loss + self.beta * kl, tensordict)
         return loss, {
             "recon_loss": self._reduce_loss(recon_loss.detach(), tensordict, reduction="mean"),
@@ -293,18 +223,8 @@ class SPOTLoss(TD3Loss):
             ``neg_log_beta`` (:math:`\ell(s, \pi(s))`) and ``q_actor``
             (:math:`Q_1(s, \pi(s))`).
         """
-        weights = self._maybe_get_priority_weight(tensordict)
-        actor_td = tensordict.select(*self.actor_network.in_keys, strict=False)
-        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
-            actor_td = self.actor_network(actor_td)
-        action = actor_td.get(self.tensor_keys.action)
-        critic_td = actor_td.select(*self.qvalue_network.in_keys, strict=False)
-        with self._cached_detach_qvalue_network_params[0].to_module(
-            self.qvalue_network, preserve_module_state=False
-        ):
-            q_actor = (
-                self.qvalue_network(critic_td).get(self.tensor_keys.state_action_value).squeeze(-1)
-            )
+        weights = priority_weight(self, tensordict)
+        action, q_actor = policy_and_first_q(self, tensordict)
         with self.vae_network_params.detach().to_module(
             self.vae_network, preserve_module_state=False
         ):
@@ -326,14 +246,6 @@ class SPOTLoss(TD3Loss):
             "q_actor": self._reduce_loss(q_actor.detach(), tensordict, reduction="mean"),
         }
 
-    def value_loss(
-        self, tensordict: TensorDictBase
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        r""":class:`~torchrl.objectives.TD3Loss`'s critic loss, with ``td_error`` detached."""
-        loss, metadata = super().value_loss(tensordict)
-        metadata["td_error"] = metadata["td_error"].detach()
-        return loss, metadata
-
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         r"""Computes the actor and critic losses and the diagnostics for one batch.
@@ -344,7 +256,7 @@ class SPOTLoss(TD3Loss):
             ``target_value`` (batch means).
         """
         loss_actor, actor_meta = self.actor_loss(tensordict)
-        loss_qvalue, value_meta = self.value_loss(tensordict)
+        loss_qvalue, value_meta = self.qvalue_loss(tensordict)
         return TensorDict(
             loss_actor=loss_actor,
             loss_qvalue=loss_qvalue,

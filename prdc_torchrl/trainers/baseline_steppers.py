@@ -65,7 +65,7 @@ class BEARStepper(NamedOptimizersStepper):
         self.update_counter += 1
         warmup = self.update_counter <= self.warmup_steps
 
-        vae_loss = loss.vae_loss(sub_batch)
+        vae_loss, _ = loss.vae_loss(sub_batch)
         self._descend("vae", vae_loss, trainer)
 
         critic_loss, critic_meta = loss.qvalue_loss(sub_batch)
@@ -85,7 +85,7 @@ class BEARStepper(NamedOptimizersStepper):
             "mmd": actor_meta["mmd"],
         }
         if not warmup:
-            alpha_loss = loss.alpha_loss(actor_meta["mmd"], sub_batch)
+            alpha_loss, _ = loss.alpha_loss(actor_meta["mmd"], sub_batch)
             self._descend("alpha", alpha_loss, trainer)
             metrics.update(loss_alpha=alpha_loss, q_actor=actor_meta["q_actor"])
         self.target_net_updater.step()
@@ -269,7 +269,7 @@ class SPOTStepper(NamedOptimizersStepper):
             self._descend("vae", vae_loss, trainer)
             self._accumulate({"loss_vae": vae_loss, **vae_meta})
             return TensorDict({"loss_vae": vae_loss.detach()}, batch_size=[])
-        critic_loss, critic_meta = loss.value_loss(sub_batch)
+        critic_loss, critic_meta = loss.qvalue_loss(sub_batch)
         self._descend("qvalue", critic_loss, trainer)
         self._accumulate({"loss_qvalue": critic_loss, "q_pred": critic_meta["pred_value"]})
         if (self.update_counter - self.vae_steps) % self.policy_freq == 0:
@@ -310,7 +310,7 @@ class DOGEStepper(NamedOptimizersStepper):
     def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
         loss = self.loss
         self.update_counter += 1
-        critic_loss, critic_meta = loss.value_loss(sub_batch)
+        critic_loss, critic_meta = loss.qvalue_loss(sub_batch)
         self._descend("qvalue", critic_loss, trainer)
         metrics = {"loss_qvalue": critic_loss, "q_pred": critic_meta["pred_value"]}
         if self.update_counter <= self.distance_steps:

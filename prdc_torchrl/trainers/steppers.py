@@ -17,6 +17,8 @@ from torch import optim
 from torchrl.objectives.utils import TargetNetUpdater
 from torchrl.trainers import OptimizationStepper, Trainer
 
+from prdc_torchrl.objectives._torchrl import use_vmap
+
 __all__ = [
     "BCStepper",
     "MetricsStepper",
@@ -146,21 +148,20 @@ class NamedOptimizersStepper(MetricsStepper):
 class TD3Stepper(NamedOptimizersStepper):
     r"""The official TD3 / TD3+BC / PRDC update order.
 
-    Each call: one critic step on ``qvalue_loss``; every ``policy_freq``-th call also
-    one actor step on ``actor_loss`` followed by one soft target update (sfujim/TD3_BC
-    ``TD3_BC.py``, ``train``). TorchRL's
-    :class:`~torchrl.trainers.algorithms.td3.TD3OptimizationStepper` calls a
-    ``value_loss`` method that :class:`~torchrl.objectives.TD3BCLoss` does not have,
-    and leaves target updates to a hook that runs after every critic step.
+    Each call: one critic step; every ``policy_freq``-th call also one actor step
+    followed by one soft target update (sfujim/TD3_BC ``TD3_BC.py``, ``train``).
+    TorchRL's :class:`~torchrl.trainers.algorithms.td3.TD3OptimizationStepper` calls
+    ``value_loss``, which :class:`~torchrl.objectives.TD3BCLoss` does not have, and
+    leaves target updates to a hook that runs after every critic step.
 
-    The critic loss is the loss's ``qvalue_loss`` (TD3+BC's and PRDC's name) or
-    ``value_loss`` (:class:`~torchrl.objectives.TD3Loss`'s, and its subclasses'). Critic
-    metrics average over every step, actor metrics over actor steps. Optimiser names:
-    ``"qvalue"``, ``"actor"``.
+    Critic metrics average over every step, actor metrics over actor steps.
+    Optimiser names: ``"qvalue"``, ``"actor"``. :meth:`compile` runs the tensor work
+    of a step (both losses, backward passes, optimiser steps, target update) under
+    :func:`torch.compile`; the step counter and the metrics stay in Python.
 
     Args:
-        loss: a :class:`~torchrl.objectives.TD3BCLoss` or
-            :class:`~prdc_torchrl.PRDCLoss`.
+        loss: a :class:`~torchrl.objectives.TD3BCLoss`, :class:`~prdc_torchrl.PRDCLoss`
+            or :class:`~torchrl.objectives.TD3Loss`.
         optimizers (dict of str to optim.Optimizer): ``"actor"`` and ``"qvalue"``.
 
     Keyword Args:
@@ -168,6 +169,9 @@ class TD3Stepper(NamedOptimizersStepper):
             :class:`~torchrl.objectives.SoftUpdate` with ``tau=0.005``.
         policy_freq (int): critic steps per actor step. Defaults to ``2``
             (sfujim/TD3_BC ``main.py``, ``--policy_freq``).
+        critic_loss (str): the name of the loss's critic-loss method. Defaults to
+            ``"qvalue_loss"``, TD3+BC's and every loss's of this package; TorchRL's
+            ``TD3Loss`` names it ``"value_loss"``.
     """
 
     def __init__(
@@ -177,25 +181,48 @@ class TD3Stepper(NamedOptimizersStepper):
         *,
         target_net_updater: TargetNetUpdater,
         policy_freq: int = 2,
+        critic_loss: str = "qvalue_loss",
     ) -> None:
         if policy_freq < 1:
             raise ValueError(f"policy_freq must be >= 1, got {policy_freq}.")
         super().__init__(loss, optimizers, target_net_updater=target_net_updater)
         self.policy_freq = int(policy_freq)
+        if not callable(getattr(loss, critic_loss, None)):
+            raise ValueError(f"{type(loss).__name__} has no critic-loss method {critic_loss!r}.")
+        self.critic_loss = critic_loss
 
-    def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
-        loss = self.loss
-        self.update_counter += 1
-        critic = getattr(loss, "qvalue_loss", None) or loss.value_loss
-        critic_loss, critic_meta = critic(sub_batch)
+    def compile(self, **kwargs) -> TD3Stepper:
+        """Runs each step's tensor work under ``torch.compile(**kwargs)``.
+
+        The critic and the actor updates compile once each (the actor step is a
+        separate graph, taken every ``policy_freq`` calls); PRDC's neighbour search
+        runs eagerly between two graphs (:func:`prdc_torchrl.objectives.prdc.search`).
+        A loss built with ``deactivate_vmap=True`` is switched to :func:`torch.vmap`
+        over its critics (the same numbers), which compiles once where the loop does not.
+
+        Returns:
+            the stepper itself.
+        """
+        use_vmap(self.loss)
+        self._update = torch.compile(self._update, **kwargs)
+        return self
+
+    def _update(self, trainer: Trainer, sub_batch: TensorDictBase, update_actor: bool) -> dict:
+        critic_loss, critic_meta = getattr(self.loss, self.critic_loss)(sub_batch)
         self._descend("qvalue", critic_loss, trainer)
-        self._accumulate({"loss_qvalue": critic_loss, "q_pred": critic_meta["pred_value"]})
-        if self.update_counter % self.policy_freq == 0:
-            actor_loss, actor_meta = loss.actor_loss(sub_batch)
+        metrics = {"loss_qvalue": critic_loss.detach(), "q_pred": critic_meta["pred_value"]}
+        if update_actor:
+            actor_loss, actor_meta = self.loss.actor_loss(sub_batch)
             self._descend("actor", actor_loss, trainer)
             self.target_net_updater.step()
-            self._accumulate({"loss_actor": actor_loss, **actor_meta})
-        return TensorDict({"loss_qvalue": critic_loss.detach()}, batch_size=[])
+            metrics.update(loss_actor=actor_loss.detach(), **actor_meta)
+        return metrics
+
+    def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        self.update_counter += 1
+        metrics = self._update(trainer, sub_batch, self.update_counter % self.policy_freq == 0)
+        self._accumulate(metrics)
+        return TensorDict({"loss_qvalue": metrics["loss_qvalue"]}, batch_size=[])
 
 
 class BCStepper(NamedOptimizersStepper):

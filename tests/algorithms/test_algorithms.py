@@ -200,3 +200,11 @@ def test_each_cql_loss_reaches_only_its_own_optimizers_parameters():
             grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
             touched = any(g is not None and bool(g.ne(0).any()) for g in grads)
             assert touched == (name == owner), (owner, name)
+
+
+@pytest.mark.parametrize("algorithm", ["awac", "bcq", "bear", "doge", "spot", "prdc"])
+def test_each_loss_declares_the_networks_torchrl_converts(algorithm, recwarn):
+    # TorchRL warns for each parameter set a loss class does not declare; the shared
+    # bases once dropped the declarations of BCQ's, BEAR's and SPOT's VAE.
+    synthetic_pipeline(algorithm)
+    assert not [w for w in recwarn if "part of the annotations" in str(w.message)]

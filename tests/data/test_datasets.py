@@ -533,3 +533,15 @@ def test_cli_reports_dataset_error_without_traceback(tmp_path, capsys):
 def test_console_script_is_registered():
     scripts = importlib.metadata.entry_points(group="console_scripts")
     assert scripts["prdc-dataset"].value == "prdc_torchrl.cli.dataset:main"
+
+
+def test_dataset_actions_outside_the_env_action_box_are_refused():
+    # Nothing checked them: the losses bound the policy to the box, so such a target is unreachable.
+    from tensordict import TensorDict
+
+    from prdc_torchrl.data import check_action_bounds
+
+    data = TensorDict({"action": torch.tensor([[0.5, 0.0], [1.5, -1.0], [-1.0, 1.0]])}, [3])
+    with pytest.raises(DatasetError, match=r"has 1 of 3 actions outside"):
+        check_action_bounds(data, torch.tensor([-1.0, -1.0]), torch.tensor([1.0, 1.0]), "hdf5:x")
+    check_action_bounds(data, -2.0, 2.0, "hdf5:x")

@@ -17,7 +17,7 @@ from helpers import write_hopper_file
 from prdc_torchrl.config import CONFIG_DIR, GROUPS
 from prdc_torchrl.data import DatasetError, DatasetNotFoundError
 from prdc_torchrl.envs.tasks import TASKS
-from prdc_torchrl.errors import RunDirectoryError
+from prdc_torchrl.errors import ConfigError, RunDirectoryError
 from prdc_torchrl.experiments.job import build_trainer, compose_config, train
 
 ALGORITHMS = sorted(p.stem for p in (CONFIG_DIR / "algorithm").glob("*.yaml"))
@@ -42,9 +42,47 @@ def test_every_task_composes_and_every_key_reaches_an_argument(task):
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_every_algorithm_trains_and_evaluates_on_lineworld(algorithm, tmp_path):
     cfg = compose_config(["task=lineworld-hard", f"algorithm={algorithm}", "network.hidden=[16]", *SHORT])
-    summary = train(cfg, tmp_path, algorithm)
-    assert summary["steps"] == 20
-    assert np.isfinite(summary["final_score"])
+    trainer = build_trainer(cfg, tmp_path, algorithm)
+    before = [p.detach().clone() for p in trainer.loss_module.parameters()]
+    trainer.train()
+    after = list(trainer.loss_module.parameters())
+    assert trainer.optimization_stepper.update_counter == 20
+    assert any(not torch.equal(a, b) for a, b in zip(before, after)), "no parameter was trained"
+    (evaluation,) = trainer.evaluator.history
+    assert evaluation["step"] == 20 and np.isfinite(evaluation["normalized_score"])
+
+
+@pytest.mark.parametrize("algorithm", ["prdc", "td3bc", "td3", "spot", "doge"])
+def test_the_losses_action_box_is_the_eval_envs_action_spec(algorithm, tmp_path, monkeypatch):
+    # The factories hard-coded bounds=(-1, 1) with the env's action spec at hand.
+    from prdc_torchrl.envs import tasks
+
+    make_env = tasks.make_eval_env
+
+    def half_box(*args, **kwargs):
+        env = make_env(*args, **kwargs)
+        env.action_spec.space.low.fill_(-0.5)
+        env.action_spec.space.high.fill_(0.5)
+        return env
+
+    monkeypatch.setattr("prdc_torchrl.experiments.job.make_eval_env", half_box)
+    monkeypatch.setattr("prdc_torchrl.experiments.job.check_action_bounds", lambda *args: None)
+    trainer = build_trainer(compose_config([f"algorithm={algorithm}", *SHORT]), tmp_path, algorithm)
+    assert trainer.loss_module.max_action.tolist() == [0.5]
+    assert trainer.loss_module.min_action.tolist() == [-0.5]
+
+
+def test_compile_true_compiles_the_td3_family_stepper(tmp_path):
+    trainer = build_trainer(compose_config(["compile=true", *SHORT]), tmp_path, "prdc")
+    stepper = trainer.optimization_stepper
+    assert stepper._update is not type(stepper)._update.__get__(stepper)
+    assert getattr(stepper._update, "_torchdynamo_orig_callable", None) is not None
+    assert trainer.loss_module.deactivate_vmap is False  # the loop of critics recompiles
+
+
+def test_compile_true_with_a_stepper_that_has_no_compiled_form_stops(tmp_path):
+    with pytest.raises(ConfigError, match="compile=true"):
+        build_trainer(compose_config(["compile=true", "algorithm=bc", *SHORT]), tmp_path, "bc")
 
 
 def test_seed_zero_is_a_real_seed(tmp_path):

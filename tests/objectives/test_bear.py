@@ -183,7 +183,7 @@ def test_vae_loss_is_recon_mse_plus_half_kl_averaged_over_latent_dims():
         terms = [-0.5 * (1 + 2 * ls - m**2 - math.exp(ls) ** 2) for m, ls in zip(means, log_stds)]
         kl.append(sum(terms) / 2)
     expected = sum(recon) / 2 + 0.5 * sum(kl) / 2
-    torch.testing.assert_close(loss.vae_loss(data), torch.tensor(expected))
+    torch.testing.assert_close(loss.vae_loss(data)[0], torch.tensor(expected))
 
 
 def test_mmd_compares_pre_tanh_values_of_actor_and_vae():

@@ -232,7 +232,8 @@ def test_critic_loss_matches_td3loss_bit_for_bit():
     for loss in (doge, td3):
         loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
         torch.manual_seed(3)
-        results.append(loss.value_loss(make_data()))
+        critic_loss = td3.value_loss if loss is td3 else loss.qvalue_loss  # TorchRL's name, ours
+        results.append(critic_loss(make_data()))
     (doge_loss, doge_meta), (td3_loss, td3_meta) = results
     assert torch.equal(doge_loss, td3_loss)
     for key in ("pred_value", "target_value", "next_state_value", "td_error"):
@@ -252,7 +253,7 @@ def test_each_loss_reaches_only_its_own_parameters():
     groups["lmbda"] = [loss.lmbda]
     out = loss(data)
     losses = {
-        "qvalue": [loss.value_loss(data)[0], out["loss_qvalue"]],
+        "qvalue": [loss.qvalue_loss(data)[0], out["loss_qvalue"]],
         "distance": [loss.distance_loss(data)[0], out["loss_distance"]],
         "actor": [loss.actor_loss(data)[0], out["loss_actor"]],
         "lmbda": [loss.lmbda_loss(data)[0], out["loss_lmbda"]],

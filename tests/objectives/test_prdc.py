@@ -1,5 +1,6 @@
 """PRDCLoss: known answers, equivalence with TD3BCLoss, gradient isolation, keys, state."""
 
+import pytest
 import torch
 from helpers import count_backend_queries, make_actor, make_critic, make_mlp_actor, transitions
 from torchrl.objectives import SoftUpdate, TD3BCLoss
@@ -12,7 +13,7 @@ HAND_ACT = torch.tensor([[-1.0], [-0.5], [0.5], [1.0]])
 
 
 def prdc(actor, critic, neighbors, **kwargs):
-    loss = PRDCLoss(actor, critic, neighbors=neighbors, bounds=(-1.0, 1.0), loss_function="l2", **kwargs)
+    loss = PRDCLoss(actor, critic, neighbors=neighbors, bounds=(-1.0, 1.0), **kwargs)
     SoftUpdate(loss, tau=0.005)
     return loss
 
@@ -77,13 +78,41 @@ def test_huge_beta_gives_exactly_td3bc_actor_loss():
     assert torch.equal(meta["dc_loss"], their_meta["bc_loss"])
 
 
-def test_qvalue_loss_always_equals_td3bc():
-    prdc_loss, td3bc, data = paired_losses(beta=0.1)
+def test_a_bare_loss_has_the_papers_mse_critic_not_torchrls_huber():
+    # TD3BCLoss defaults to smooth_l1; a bare PRDCLoss inherited it.
+    obs, act = torch.randn(64, 3), torch.rand(64, 2) * 2 - 1
+    data = transitions(obs, act)
+    data["next", "reward"] *= 10  # TD errors beyond 1, where Huber and MSE differ
+    actor, critic = make_mlp_actor(3, 2), make_critic(3, 2)
+    bare = PRDCLoss(actor, critic, neighbors=NearestNeighborTransform(beta=1.0).build(data), bounds=(-1.0, 1.0))
+    losses = {}
+    for name in ("l2", "smooth_l1"):
+        td3bc = TD3BCLoss(actor, critic, bounds=(-1.0, 1.0), loss_function=name)
+        td3bc.load_state_dict(bare.state_dict(), strict=False)
+        torch.manual_seed(1)
+        losses[name], _ = td3bc.qvalue_loss(data)
     torch.manual_seed(1)
-    ours, _ = prdc_loss.qvalue_loss(data)
-    torch.manual_seed(1)
-    theirs, _ = td3bc.qvalue_loss(data)
-    assert torch.equal(ours, theirs)
+    ours, _ = bare.qvalue_loss(data)
+    assert torch.equal(ours, losses["l2"]) and not torch.equal(ours, losses["smooth_l1"])
+
+
+def test_the_search_reads_the_state_the_actor_reads():
+    # PRDCLoss read its own "observation" key; an actor reading "obs" broke it.
+    data = transitions(HAND_OBS, HAND_ACT, obs_key="obs")
+    neighbors = NearestNeighborTransform(beta=1.0, observation_key="obs").build(data)
+    loss = prdc(make_actor(1, 1, bias=0.4, obs_key="obs"), make_critic(1, 1, obs_key="obs"), neighbors)
+    assert loss.tensor_keys.observation == "obs" and "obs" in loss.in_keys and "index" in loss.in_keys
+    _, meta = loss.actor_loss(data[torch.tensor([0, 3])])
+    torch.testing.assert_close(meta["dc_loss"], torch.tensor(((0.4 + 0.5) ** 2 + (0.4 - 1.0) ** 2) / 2))
+
+
+def test_a_missing_state_entry_is_named():
+    # It surfaced as "'NoneType' object has no attribute 'shape'" inside the search.
+    data = transitions(HAND_OBS, HAND_ACT)
+    loss = prdc(make_actor(1, 1), make_critic(1, 1), NearestNeighborTransform(beta=1.0).build(data))
+    loss.set_keys(observation="state")
+    with pytest.raises(KeyError, match=r"no .state. entry.*set_keys\(observation="):
+        loss.actor_loss(data)
 
 
 def test_actor_loss_gives_no_critic_or_target_gradients():

@@ -176,7 +176,8 @@ def test_critic_loss_matches_td3loss_bit_for_bit():
     results = []
     for loss in (spot, td3):
         torch.manual_seed(3)
-        results.append(loss.value_loss(make_data()))
+        critic_loss = td3.value_loss if loss is td3 else loss.qvalue_loss  # TorchRL's name, ours
+        results.append(critic_loss(make_data()))
     (spot_loss, spot_meta), (td3_loss, td3_meta) = results
     assert torch.equal(spot_loss, td3_loss)
     for key in ("pred_value", "target_value", "next_state_value", "td_error"):
@@ -201,7 +202,7 @@ def test_each_loss_reaches_only_its_own_networks():
     }
     losses = {
         "actor": loss.actor_loss(data)[0],
-        "qvalue": loss.value_loss(data)[0],
+        "qvalue": loss.qvalue_loss(data)[0],
         "vae": loss.vae_loss(data)[0],
     }
     flat = [p for params in groups.values() for p in params]
