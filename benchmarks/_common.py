@@ -236,6 +236,10 @@ def build(
     # that every loss built with the same seed starts from the same critics.
     torch.manual_seed(seed)
     loss = factory(cfg.loss)(networks, replay_buffer, normalizer, **values)
+    if getattr(loss, "neighbors", None) is not None:
+        # The steps are timed with the state-candidate lists in place (they are built
+        # beside the training, so a run's first steps go without them).
+        loss.neighbors.wait()
     stepper = factory(cfg.optim)(loss, **options(cfg.optim))
     return loss, stepper, replay_buffer
 

@@ -111,7 +111,7 @@ def make_configs(data, normalizer):
 
     def timed_build(name, **changes):
         t0 = time.perf_counter()
-        t = transform(normalizer, **changes).build(data)
+        t = transform(normalizer, **changes).build(data).wait()
         builds[name] = time.perf_counter() - t0
         return t
 
@@ -287,7 +287,7 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int, state_candida
     before = rss_bytes()
     peak_rss_reset()
     t0 = time.perf_counter()
-    t = transform(normalizer, backend=backend, state_candidates=state_candidates).build(data)
+    t = transform(normalizer, backend=backend, state_candidates=state_candidates).build(data).wait()
     build_s = time.perf_counter() - t0
     peak = peak_rss()
     after = rss_bytes()

@@ -17,7 +17,8 @@ def test_a_warning_raised_in_the_package_fails_the_suite(tmp_path):
     blocked.write_text("")
     data = TensorDict(observation=torch.arange(40.0).reshape(20, 2), action=torch.zeros(20, 1), batch_size=[20])
     with pytest.raises(UserWarning, match="cannot be written"):
-        NearestNeighborTransform(beta=1.0, state_candidates=4, cache_dir=blocked / "index").build(data)
+        # The lists are built in a background thread; wait() re-raises what stopped it.
+        NearestNeighborTransform(beta=1.0, state_candidates=4, cache_dir=blocked / "index").build(data).wait()
 
 
 def test_a_third_party_deprecation_is_shown_not_raised():

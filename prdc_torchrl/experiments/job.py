@@ -163,10 +163,8 @@ def build_trainer(
         normalized_score=lambda ret: normalized_score(spec, ret),
         goal_reward=spec.goal_reward, logger=logger, run_dir=run_dir, seed=cfg.seed,
     )
-    neighbors = getattr(loss, "neighbors", None)
-    if neighbors is not None:
-        # Where the index's state-candidate lists came from (the cache, or built).
-        record["index"] = {"state_candidates": neighbors.cache_status}
+    if getattr(loss, "neighbors", None) is not None:
+        record["index"] = _index_record(loss)
     trainer.record = record
     (run_dir / "run.json").write_text(json.dumps(record, indent=2))
     if resume_from is not None:
@@ -200,6 +198,12 @@ def restore_run(run_dir: str | Path) -> tuple[OfflineTrainer, dict[str, Any]]:
     return build_trainer(cfg, run_dir, record["algorithm"], keep_record=False), record
 
 
+def _index_record(loss) -> dict[str, Any]:
+    # Where the index's state-candidate lists came from (the cache, or built); they are
+    # built beside the training, so "building" until that is known.
+    return {"state_candidates": loss.neighbors.cache_status}
+
+
 def run_summary(trainer: OfflineTrainer) -> dict[str, Any]:
     r"""The record of a run that returned: what ran, the steps done of ``total_steps``
     (fewer when a signal stopped it), and the final score.
@@ -213,8 +217,11 @@ def run_summary(trainer: OfflineTrainer) -> dict[str, Any]:
     tail = history[-FINAL_EVALUATIONS:]
     score = sum(h["normalized_score"] for h in tail) / len(tail) if tail else None
     last = tail[-1] if tail else None
+    record = dict(trainer.record)
+    if "index" in record:
+        record["index"] = _index_record(trainer.loss_module)
     return {
-        **trainer.record,
+        **record,
         "steps": trainer.collected_frames,
         # Fewer steps than this: the run was stopped (a signal) and resume=true continues it.
         "total_steps": trainer.total_frames,

@@ -79,8 +79,11 @@ class NearestNeighborTransform(Transform):
     :class:`~torchrl.data.TensorDictReplayBuffer` writes into its samples) and only
     for rows whose state equals that row's state bit for bit; every other query
     goes to the backend. Rows whose state repeats more than :math:`K` times
-    (lineworld) are never certified. The lists cost build time and
-    :math:`4 N K` bytes; ``benchmarks/README.md`` has the measured trade-off.
+    (lineworld) are never certified. The lists cost :math:`4 N K` bytes and are
+    built (or read from ``cache_dir``) in a background thread, so that training
+    starts at once; the rows built so far serve at once, the others go to the
+    backend (:meth:`wait` blocks until all are built). ``benchmarks/README.md`` has
+    the measured trade-off.
 
     Args:
         beta (float): weight of the state in the key. Large values make the search
@@ -312,6 +315,8 @@ class NearestNeighborTransform(Transform):
         self._observations = observation.to(self.index_device)
         self._actions = action.to(self.index_device)
         states = self.normalized_states(observation)
+        if self._index is not None:
+            self._index.close()
         self._index = ExactIndex(
             self._join(states, action).to(self.index_device),
             states.to(self.index_device),
@@ -353,11 +358,24 @@ class NearestNeighborTransform(Transform):
     def _join(self, states: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.cat([self.beta * states, action.to(device=states.device, dtype=torch.float64)], -1)
 
+    def wait(self) -> NearestNeighborTransform:
+        """Blocks until the state-candidate lists, built in the background, are in
+        place. Searches never need to wait (their answers are the same either way);
+        a benchmark that times the searches with the lists does.
+
+        Returns:
+            the transform itself.
+        """
+        self._refresh()
+        if self._index is not None:
+            self._index.wait()
+        return self
+
     @property
     def cache_status(self) -> str | None:
         """Where the state-candidate lists came from at the last build: ``"hit"`` (the
-        cache), else why they were built (``"missing"``, ``"stale (...)"``); ``None``
-        without a cache or lists."""
+        cache), else why they were built (``"missing"``, ``"stale (...)"``);
+        ``"building"`` until that is known; ``None`` without a cache or lists."""
         index = self._index
         return None if index is None or index.candidates is None else index.candidates.cache_status
 

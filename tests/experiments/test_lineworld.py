@@ -75,3 +75,23 @@ def test_a_job_without_an_evaluation_is_described_not_a_crash():
     # A reused run with no evaluation stopped the whole experiment before its table.
     assert _goal_line({"last_evaluation": None}) == "no evaluation"
     assert _goal_line({"last_evaluation": {"success_rate": 0.9}}) == "goal in 90% of the last evaluation's episodes"
+
+
+def test_an_empty_policy_panel_says_not_run(tmp_path, monkeypatch):
+    # The quick policies.png left 9 of 12 panels empty, with nothing to say why.
+    from matplotlib.axes import Axes
+
+    from prdc_torchrl.experiments import lineworld
+
+    texts, real = [], Axes.text
+
+    def recording(self, x, y, s, *args, **kwargs):
+        texts.append(s)
+        return real(self, x, y, s, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "text", recording)
+    states = lineworld._STATE_GRID.shape[0]
+    ran = {"dataset": lineworld.DATASETS[0], "algorithm": "prdc", "seed": 0, "actions": [0.0] * states}
+    lineworld._plot_policies([ran], tmp_path / "policies.png")
+    assert texts.count("not run") == len(lineworld.DATASETS) - 1
+    assert (tmp_path / "policies.png").exists()

@@ -17,7 +17,7 @@ def dataset(n=400, seed=0):
 
 
 def build(data, cache_dir, beta=2.0, **kwargs):
-    return NearestNeighborTransform(beta, state_candidates=16, cache_dir=cache_dir, **kwargs).build(data)
+    return NearestNeighborTransform(beta, state_candidates=16, cache_dir=cache_dir, **kwargs).build(data).wait()
 
 
 def entry_files(cache_dir):
@@ -143,17 +143,19 @@ def test_the_key_covers_the_list_widths():
 
 def test_the_second_run_of_a_sweep_reads_the_lists_its_first_run_wrote(tmp_path):
     from helpers import write_hopper_file
-    from prdc_torchrl.experiments.job import compose_config, train
+    from prdc_torchrl.experiments.job import compose_config, run, run_summary
 
     path = write_hopper_file(tmp_path / "hopper.hdf5", steps=600)
     common = [f"dataset.path={path}", "task=hopper-medium-v2", "trainer.total_steps=10",
               "trainer.eval_interval=10", "trainer.eval_episodes=1", "trainer.eval_max_steps=5",
               "trainer.progress_bar=false", "logger=none", "network.hidden=[8]",
               f"loss.cache_dir={tmp_path / 'index'}"]
-    first = train(compose_config([*common, "seed=0"]), tmp_path / "a", "prdc")
-    second = train(compose_config([*common, "seed=1", "loss.beta=5"]), tmp_path / "b", "prdc")
-    assert first["index"] == {"state_candidates": "missing"}
-    assert second["index"] == {"state_candidates": "hit"}
+    first = run(compose_config([*common, "seed=0"]), tmp_path / "a", "prdc")
+    first.loss_module.neighbors.wait()  # the lists are built beside the training
+    second = run(compose_config([*common, "seed=1", "loss.beta=5"]), tmp_path / "b", "prdc")
+    second.loss_module.neighbors.wait()
+    assert run_summary(first)["index"] == {"state_candidates": "missing"}
+    assert run_summary(second)["index"] == {"state_candidates": "hit"}
 
 
 def test_runs_that_start_together_build_the_lists_once(tmp_path, monkeypatch):
@@ -184,3 +186,54 @@ def test_runs_that_start_together_build_the_lists_once(tmp_path, monkeypatch):
     for thread in threads:
         thread.join()
     assert len(calls) == 1 and sorted(statuses) == ["hit", "missing"]
+
+
+def test_no_empty_lock_file_stays_in_the_cache(tmp_path):
+    # Every entry used to leave an empty <entry>.lock behind.
+    build(dataset(), tmp_path)
+    build(dataset(), tmp_path)
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".pt"]
+
+
+_KILLED_BUILD = """
+import os, signal, sys, torch
+from tensordict import TensorDict
+from prdc_torchrl.transforms import NearestNeighborTransform
+from prdc_torchrl.transforms._search import cache, state_candidates
+from helpers import trajectory_data
+
+def killed(*args, **kwargs):
+    if sys.argv[1] == "writing":
+        with open(args[1], "wb") as partial:
+            partial.write(b"half an entry")
+    os.kill(os.getpid(), signal.SIGKILL)
+
+if sys.argv[1] == "writing":
+    cache.torch.save = killed
+else:
+    state_candidates.StateCandidates._build = killed
+obs, act = trajectory_data(400, 3, 2, seed=0)
+data = TensorDict(observation=obs, action=act, batch_size=[400])
+NearestNeighborTransform(2.0, state_candidates=16, cache_dir=sys.argv[2]).build(data).wait()
+"""
+
+
+@pytest.mark.parametrize("when", ["building", "writing"])
+def test_a_run_killed_while_it_builds_the_entry_leaves_one_the_next_run_rebuilds(tmp_path, when):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**__import__("os").environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+    killed = subprocess.run([sys.executable, "-c", _KILLED_BUILD, when, str(tmp_path)], env=env, timeout=120)
+    assert killed.returncode == -9
+    assert entry_files(tmp_path) == []
+    assert [p.name.endswith(".tmp") for p in tmp_path.iterdir() if p.suffix != ".lock"] == (
+        [True] if when == "writing" else []
+    )
+    rebuilt = build(dataset(), tmp_path)
+    assert rebuilt.cache_status == "missing"
+    fresh = NearestNeighborTransform(2.0, state_candidates=16).build(dataset()).wait()
+    assert torch.equal(rebuilt._index.candidates.lists, fresh._index.candidates.lists)
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".pt"]
+    assert build(dataset(), tmp_path).cache_status == "hit"

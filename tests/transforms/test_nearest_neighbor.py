@@ -163,7 +163,7 @@ def shortcut_pair(obs, act, size, k=1, k_mode="kth", backend="kdtree"):
     norm = dataset_normalizer(obs)
     make = lambda n: NearestNeighborTransform(  # noqa: E731
         beta=2.0, normalizer=norm, k=k, k_mode=k_mode, backend=backend, state_candidates=n
-    ).build(as_td(obs, act))
+    ).build(as_td(obs, act)).wait()
     return make(0), make(size)
 
 
@@ -364,3 +364,71 @@ def test_duplicated_rows_count_as_neighbours_one_by_one(k_mode):
     assert out["index"].tolist() == ([3] if k_mode == "kth" else [0])
     k4 = NearestNeighborTransform(beta=1.0, backend="torch", k=4).build(as_td(obs, act))
     assert k4.query(torch.zeros(1, 1), torch.zeros(1, 1))["index"].tolist() == [4]
+
+
+# ------------------------------------------------ lists built beside the training
+def held_build(monkeypatch):
+    """Holds every state-candidate build until the returned event is set."""
+    import threading
+
+    from prdc_torchrl.transforms._search.state_candidates import StateCandidates
+
+    release, real = threading.Event(), StateCandidates._build
+
+    def held(self, *args):
+        release.wait(10)
+        return real(self, *args)
+
+    monkeypatch.setattr(StateCandidates, "_build", held)
+    return release
+
+
+def test_a_first_query_does_not_wait_for_the_state_candidate_lists(monkeypatch):
+    # A first halfcheetah run waited 35 minutes for its lists before its first step.
+    obs, act = trajectory_data(2000, 4, 2, seed=3)
+    plain = NearestNeighborTransform(2.0, state_candidates=0).build(as_td(obs, act))
+    release = held_build(monkeypatch)
+    shortcut = NearestNeighborTransform(2.0, state_candidates=16).build(as_td(obs, act))
+    rows = torch.arange(0, 2000, 7)
+    q_act = (act[rows] + 0.05).clamp(-1, 1)
+    before = shortcut.query(obs[rows], q_act, rows)  # answered while the lists are held
+    assert not (shortcut._index.candidates.radius > 0).any()
+    release.set()
+    after = shortcut.wait().query(obs[rows], q_act, rows)
+    expected = plain.query(obs[rows], q_act)
+    for got in (before, after):
+        assert torch.equal(got["index"], expected["index"])
+        assert torch.equal(got["distance"], expected["distance"])
+
+
+def test_rows_without_a_list_yet_bound_the_engine_by_their_own_key(monkeypatch):
+    obs, act = trajectory_data(500, 3, 1, seed=4)
+    release = held_build(monkeypatch)
+    shortcut = NearestNeighborTransform(2.0, state_candidates=8, backend="kdtree").build(as_td(obs, act))
+    bounds, search = [], shortcut._index.engine.search
+
+    def recording(queries, k, bound=None, **kwargs):
+        bounds.append(bound)
+        return search(queries, k, bound, **kwargs)
+
+    shortcut._index.engine.search = recording
+    rows = torch.arange(10)
+    got = shortcut.query(obs[rows], act[rows] + 0.01, rows)
+    release.set()
+    own = (shortcut.make_keys(obs[rows], act[rows] + 0.01) - shortcut.make_keys(obs[rows], act[rows])).norm(dim=-1)
+    assert bounds[0] is not None and (bounds[0] <= own + 1e-12).all()
+    assert (got["distance"].squeeze(-1) <= bounds[0] + 1e-12).all()
+
+
+def test_a_rebuilt_index_stops_the_build_of_the_one_it_replaces(monkeypatch):
+    obs, act = trajectory_data(500, 3, 1, seed=4)
+    release = held_build(monkeypatch)
+    data = as_td(obs, act)
+    transform = NearestNeighborTransform(2.0, state_candidates=8).build(data)
+    old = transform._index.candidates
+    transform.build(data)
+    release.set()
+    transform.wait()
+    old._thread.join(10)
+    assert not old._thread.is_alive() and old.error is None
+    assert (transform._index.candidates.radius > 0).all()

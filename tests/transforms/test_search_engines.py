@@ -203,7 +203,22 @@ def test_state_candidate_lists_built_in_blocks_equal_one_pass(monkeypatch):
     obs, act = trajectory_data(300, 3, 1, seed=7)
     keys = torch.cat([2.0 * obs, act], -1).double()
     one_pass = StateCandidates(keys, obs.double(), 2.0, 8, 1)
+    one_pass.wait()
     monkeypatch.setattr(StateCandidates, "_BUILD_BLOCK", 7)
     blocked = StateCandidates(keys, obs.double(), 2.0, 8, 1)
+    blocked.wait()
     assert torch.equal(blocked.radius, one_pass.radius)
     assert torch.equal(blocked.lists, one_pass.lists)
+
+
+def test_distinct_rows_with_one_projection_are_not_merged():
+    # The duplicate check first compares one projection per row (weights 1 and 2 for
+    # two columns): rows (1, 2) and (3, 1) share it, and are still distinct keys.
+    from prdc_torchrl.transforms._search.index import _deduplicate
+
+    keys = torch.tensor([[1.0, 2.0], [3.0, 1.0], [0.0, 0.0]], dtype=torch.float64)
+    unique, duplicates = _deduplicate(keys)
+    assert duplicates is None and torch.equal(unique, keys)
+    repeated = torch.cat([keys, keys[:1]])
+    unique, duplicates = _deduplicate(repeated)
+    assert unique.shape[0] == 3 and duplicates.counts.tolist() == [2, 1, 1]

@@ -12,9 +12,11 @@ nothing else. It is used only when all of these agree with the data at hand and 
 spot check of a few rows against a full scan of the states finds the same
 neighbour distances; anything else (another dataset, a file cut short, a flipped
 bit, an unreadable file) rebuilds the entry and replaces it. Entries are written to
-a temporary file and renamed, so that no run reads half an entry, and a run builds
+a temporary file and renamed, so that no run reads half an entry (a run killed while
+writing leaves its temporary file, which the next one removes), and a run builds
 an entry under a lock on it (:meth:`ListCache.locked`), so that the runs of a sweep
-that start together build it once: the others wait, then load it.
+that start together build it once: the others wait, then load it. The lock file is
+removed when it is released.
 """
 
 from __future__ import annotations
@@ -66,24 +68,37 @@ class ListCache:
     @contextlib.contextmanager
     def locked(self):
         """Holds an exclusive lock on this entry (``<entry>.lock``, ``flock``) while a
-        run loads or builds it. Where there is no ``flock`` (Windows) or the directory
-        cannot be written, it does not lock, and runs that start together each build."""
+        run loads or builds it, and removes what a killed run left of its writes. Where
+        there is no ``flock`` (Windows) or the directory cannot be written, it does not
+        lock, and runs that start together each build."""
+        lock = self.path.with_suffix(".lock")
         handle = None
         try:
             import fcntl
 
             self.directory.mkdir(parents=True, exist_ok=True)
-            handle = open(self.path.with_suffix(".lock"), "a")  # noqa: SIM115 - held for the block
+            while handle is None:
+                handle = open(lock, "a")  # noqa: SIM115 - held for the block
+                fcntl.flock(handle, fcntl.LOCK_EX)
+                # The holder before us removed the file on leaving: a lock on a removed
+                # file excludes no one, so lock the file that is there now.
+                if not lock.exists() or os.stat(lock).st_ino != os.fstat(handle.fileno()).st_ino:
+                    handle.close()
+                    handle = None
         except (ImportError, OSError):
-            pass
+            if handle is not None:
+                handle.close()
+                handle = None
         if handle is None:
             # Outside the except clause: an error of the block is not chained to this one.
             yield
             return
         try:
-            fcntl.flock(handle, fcntl.LOCK_EX)
+            for partial in self.directory.glob(f"{self.path.name}.*.tmp"):
+                partial.unlink(missing_ok=True)  # a killed run's; no one else writes now
             yield
         finally:
+            lock.unlink(missing_ok=True)  # removed while held, so no one waits on it
             handle.close()  # releases the lock
 
     def load(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -146,7 +161,7 @@ class ListCache:
         }
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            handle, temporary = tempfile.mkstemp(dir=self.directory, suffix=".tmp")
+            handle, temporary = tempfile.mkstemp(dir=self.directory, prefix=f"{self.path.name}.", suffix=".tmp")
             os.close(handle)
             try:
                 torch.save(entry, temporary)

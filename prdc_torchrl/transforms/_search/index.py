@@ -29,6 +29,13 @@ class _Duplicates:
 
 
 def _deduplicate(keys: torch.Tensor) -> tuple[torch.Tensor, _Duplicates | None]:
+    # Identical rows have identical projections (summed column by column in a fixed
+    # order, so whatever the batch); distinct rows rarely do. With no projection
+    # repeated, no key repeats, and the full sort of the rows is skipped.
+    weights = torch.linspace(1.0, 2.0, keys.shape[1], dtype=keys.dtype, device=keys.device)
+    projection = torch.cumsum(keys * weights, -1)[..., -1].sort().values
+    if not bool((projection[1:] == projection[:-1]).any()):
+        return keys, None
     unique, inverse = torch.unique(keys, dim=0, return_inverse=True)
     n, u = keys.shape[0], unique.shape[0]
     if u == n:
@@ -101,6 +108,16 @@ class ExactIndex:
             StateCandidates(keys, states, beta, state_candidates, k, cache_dir=cache_dir)
             if state_candidates else None
         )
+
+    def wait(self) -> None:
+        """Blocks until the state-candidate lists are built (see :mod:`.state_candidates`)."""
+        if self.candidates is not None:
+            self.candidates.wait()
+
+    def close(self) -> None:
+        """Stops building the lists of an index that is being replaced."""
+        if self.candidates is not None:
+            self.candidates.stop()
 
     def search(
         self, queries: torch.Tensor, k: int, rows: torch.Tensor | None = None

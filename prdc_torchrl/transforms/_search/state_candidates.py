@@ -17,9 +17,17 @@ then 32 rows for :math:`K = 32`), each certified by the state distance of the fi
 row beyond it, each stage only for the queries the previous ones left. The rest go
 to the index's engine, told that their ``k``-th neighbour is no farther than their
 ``k``-th candidate, which prunes the tree and lets the scan skip far chunks.
+
+The lists are built in a background thread, block by block, or loaded from the
+cache there, so that training starts at once: until a row's list is in place its
+radii are 0 and its query goes to the engine, bounded by the row itself and the rows
+after it (distinct rows, hence a valid bound on the ``k``-th distance). Which rows
+were ready changes the cost of a search, never its answer.
 """
 
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 import torch
@@ -27,6 +35,10 @@ import torch
 from prdc_torchrl.transforms._search.common import select
 
 __all__ = ["StateCandidates"]
+
+
+class _Stopped(Exception):
+    """The build was stopped: nothing is saved."""
 
 
 class StateCandidates:
@@ -55,7 +67,7 @@ class StateCandidates:
     # Relative float64 rounding margin of the certificate: the distances compared are
     # sums of at most a few hundred squares, each correct to about 1e-16.
     _MARGIN = 1e-12
-    _BUILD_BLOCK = 65536
+    _BUILD_BLOCK = 16384
     # Rows of the first stage (benchmarks/README.md, query_backends.py).
     _MIN_HEAD = 8
 
@@ -70,52 +82,86 @@ class StateCandidates:
         widths = [size]
         while size < n and widths[0] // 2 >= max(k, self._MIN_HEAD):
             widths.insert(0, widths[0] // 2)
-        #: ``"hit"`` when the lists came from the cache, else why they were built.
-        self.cache_status = None
+        self.beta = float(beta)
+        #: ``"hit"`` when the lists came from the cache, else why they were built;
+        #: ``"building"`` until that is known.
+        self.cache_status = None if cache_dir is None else "building"
+        #: An error that stopped the build; the search goes on without the lists.
+        self.error: BaseException | None = None
+        # A row's radii stay 0, which certifies nothing, until its list is built.
+        self.lists = torch.zeros(n, min(size, n), dtype=torch.int32, device=keys.device)
+        self.stages = [(width, torch.zeros(n, dtype=torch.float64, device=keys.device)) for width in widths]
+        self._thread = None
+        self._stopped = False
         if size >= n:
-            lists = np.broadcast_to(np.arange(n), (n, n))
-            radii = np.full((n, 1), np.inf)
-        else:
-            plain = states.to(torch.float64).cpu().numpy()
+            self.lists[:] = torch.arange(n, dtype=torch.int32, device=keys.device)
+            for _, radius in self.stages:
+                radius.fill_(float("inf"))
+            return
+        plain = states.to(torch.float64).cpu().numpy()
+        self._thread = threading.Thread(
+            target=self._fill, args=(plain, size, widths, cache_dir), daemon=True,
+            name="prdc-state-candidates",
+        )
+        self._thread.start()
+
+    def wait(self) -> None:
+        """Blocks until the lists are built (or loaded); re-raises a build's error."""
+        if self._thread is not None:
+            self._thread.join()
+        if self.error is not None:
+            raise self.error
+
+    def stop(self) -> None:
+        """Ends the build at its next block (the index is being replaced)."""
+        self._stopped = True
+
+    def _fill(self, states: np.ndarray, size: int, widths: list[int], cache_dir) -> None:
+        try:
             if cache_dir is None:
-                lists, radii = self._build(plain, size, widths)
-            else:
-                from prdc_torchrl.transforms._search.cache import ListCache
+                self._build(states, size, widths)
+                return
+            from prdc_torchrl.transforms._search.cache import ListCache
 
-                cache = ListCache(cache_dir, plain, size, widths)
-                with cache.locked():
-                    found = cache.load()
-                    self.cache_status = cache.status
-                    lists, radii = found if found is not None else self._build(plain, size, widths)
-                    if found is None:
-                        cache.save(lists, radii)
-            radii = radii * beta
-        self.lists = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32)).to(keys.device)
-        self.stages = [
-            (width, torch.from_numpy(np.ascontiguousarray(radii[:, i])).to(keys.device))
-            for i, width in enumerate(widths)
-        ]
+            cache = ListCache(cache_dir, states, size, widths)
+            with cache.locked():
+                found = cache.load()
+                if found is not None:
+                    self._store(0, *found)
+                else:
+                    radii = self._build(states, size, widths)
+                    cache.save(self.lists.cpu().numpy(), radii)
+                self.cache_status = cache.status
+        except _Stopped:
+            pass
+        except BaseException as error:  # noqa: BLE001 - kept for wait(); the search is exact without lists
+            self.error = error
 
-    def _build(self, states: np.ndarray, size: int, widths: list[int]):
+    def _store(self, start: int, lists: np.ndarray, radii: np.ndarray) -> None:
+        """Rows ``start...``: their lists, then their radii (at beta 1, scaled here). A
+        row is used once its last radius is positive, so all else must be in place."""
+        stop = start + lists.shape[0]
+        self.lists[start:stop] = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32))
+        for i, (_, radius) in enumerate(self.stages):
+            radius[start:stop] = torch.from_numpy(np.ascontiguousarray(radii[:, i])) * self.beta
+
+    def _build(self, states: np.ndarray, size: int, widths: list[int]) -> np.ndarray:
+        """Builds the lists into place, block by block; returns the radii at beta 1."""
         from scipy.spatial import cKDTree
-        from tqdm.auto import tqdm
 
-        n = states.shape[0]
         tree = cKDTree(states)
-        lists = np.empty((n, size), dtype=np.int32)
-        radii = np.empty((n, len(widths)))
+        radii = np.empty((states.shape[0], len(widths)))
         # In blocks, so that the float64 distances of all K + 1 neighbours of all N rows
-        # never exist at once; workers=-1: one pass at build time, unlike queries. The
-        # bar shows on terminals only (disable=None).
-        bar = tqdm(total=n, desc="state candidates", unit="row", disable=None, leave=False)
-        with bar:
-            for start in range(0, n, self._BUILD_BLOCK):
-                block = states[start : start + self._BUILD_BLOCK]
-                distance, index = tree.query(block, k=size + 1, workers=-1)
-                lists[start : start + block.shape[0]] = index[:, :size]
-                radii[start : start + block.shape[0]] = distance[:, widths]
-                bar.update(block.shape[0])
-        return lists, radii
+        # never exist at once, and so that the rows built so far serve at once. One
+        # worker: the training runs beside it.
+        for start in range(0, states.shape[0], self._BUILD_BLOCK):
+            if self._stopped:
+                raise _Stopped
+            block = states[start : start + self._BUILD_BLOCK]
+            distance, index = tree.query(block, k=size + 1, workers=1)
+            radii[start : start + block.shape[0]] = distance[:, widths]
+            self._store(start, index[:, :size], radii[start : start + block.shape[0]])
+        return radii
 
     @property
     def radius(self) -> torch.Tensor:
@@ -132,10 +178,10 @@ class StateCandidates:
             engine: ``engine(queries, k, bound)``, the full search for the rest.
         """
         own_state = self.keys[rows, : self.obs_dim]
-        # radius 0: the row's state repeats more than K times, nothing can be certified.
-        eligible = (self.radius[rows] > 0) & (queries[:, : self.obs_dim] == own_state).all(-1)
-        if not bool(eligible.any()):
-            return engine(queries, k, None)
+        # radius 0: the row's list is not built yet, or its state repeats more than K
+        # times; nothing can be certified. Read once: the build goes on beside.
+        built = self.radius[rows] > 0
+        eligible = built & (queries[:, : self.obs_dim] == own_state).all(-1)
         distance = torch.empty(queries.shape[0], k, dtype=queries.dtype, device=queries.device)
         index = torch.empty(queries.shape[0], k, dtype=torch.int64, device=queries.device)
         unsettled = torch.ones_like(eligible)
@@ -143,6 +189,12 @@ class StateCandidates:
         for width, radius in self.stages:
             sub = searched.nonzero().squeeze(-1)
             lists = self.lists[rows[sub], :width].long()
+            if width == self.stages[0][0]:
+                # A row not built yet is bounded by itself and the rows after it: distinct
+                # rows (consecutive transitions, nearby states).
+                n = self.keys.shape[0]
+                following = (rows[sub].unsqueeze(-1) + torch.arange(width, device=rows.device)) % n
+                lists = torch.where(built[sub].unsqueeze(-1), lists, following)
             distance[sub], index[sub] = select(queries[sub], self.keys, lists, k)
             certified = eligible[sub] & (
                 distance[sub, -1] * (1 + self._MARGIN) + self._slack
