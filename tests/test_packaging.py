@@ -114,7 +114,9 @@ def test_a_missing_extra_is_named_in_the_error(module, extra, call, monkeypatch)
     from prdc_torchrl.errors import MissingExtraError
 
     monkeypatch.setitem(sys.modules, module, None)
-    with pytest.raises(MissingExtraError, match=re.escape(f"pip install 'prdc_torchrl[{extra}]'")):
+    # It once read "need the 'tensorboard' package".
+    with pytest.raises(MissingExtraError, match=re.escape(f" needs the {module!r} package, which is not installed. "
+                                                          f"Install it with pip install 'prdc_torchrl[{extra}]'")):
         call()
 
 
