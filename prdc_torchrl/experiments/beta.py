@@ -48,7 +48,7 @@ def reproduce_beta(
         for task in tasks for beta in betas for seed in range(seeds)
     ]
     _, minutes = timed_run(jobs, workers)
-    runs = [r for r in collect_runs([out]) if r.task in tasks]
+    runs = [r for r in collect_runs([out], finished_only=True) if r.task in tasks]
     for run in runs:
         run.algorithm = run.label
     summary = summarize(runs)

@@ -58,7 +58,7 @@ def reproduce_distance(
         for algorithm in ALGORITHMS for seed in range(seeds)
     ]
     _, minutes = timed_run(jobs, workers)
-    runs = [r for r in collect_runs([out]) if r.task == task and r.algorithm in ALGORITHMS]
+    runs = [r for r in collect_runs([out], finished_only=True) if r.task == task and r.algorithm in ALGORITHMS]
     figure = Figure(figsize=(6, 4.5), layout="constrained")
     axis = figure.subplots()
     lines = ["| method | evaluations | mean distance | mean score | correlation(score, distance) |",

@@ -176,7 +176,7 @@ def reproduce_lineworld(
         result["success_rate"] = result["last_evaluation"]["success_rate"]
         result["actions"] = result["extra"]
     table = _table(results, seeds, episodes)
-    runs = collect_runs([out])
+    runs = collect_runs([out], finished_only=True)
     report = (
         f"{table}\n\nEach cell: reached/total evaluation episodes over {count(seeds, 'seed')} "
         f"({steps} steps each); ✓ only if every episode reached the goal.\n"

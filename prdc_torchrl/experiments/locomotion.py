@@ -105,7 +105,7 @@ def reproduce_locomotion(
     results, minutes = timed_run(jobs, workers)
     # The table holds every run in `out` of these tasks: an earlier call's methods too
     # (`--algorithms bc` after `--algorithms prdc td3bc`, say).
-    runs = [r for r in collect_runs([out]) if r.task in tasks]
+    runs = [r for r in collect_runs([out], finished_only=True) if r.task in tasks]
     shown = [a for a in ALGORITHMS if a in algorithms or any(r.algorithm == a for r in runs)]
     shown += [a for a in algorithms if a not in shown]
     transitions = sorted({r["data"]["transitions"] for r in results})

@@ -50,13 +50,18 @@ class RunResult:
         return final_score(self.scores)
 
 
-def collect_runs(roots: list[str | Path]) -> list[RunResult]:
-    """Finds every run directory below ``roots`` (a run directory itself counts)."""
+def collect_runs(roots: list[str | Path], *, finished_only: bool = False) -> list[RunResult]:
+    """Finds every run directory below ``roots`` (a run directory itself counts).
+
+    ``finished_only``: only runs whose ``summary.json`` says they did all their steps
+    (an experiment's table: a run stopped part way, by a signal or by an earlier call
+    with more seeds, would count as a seed with the few evaluations it has).
+    """
     runs = []
     for root in roots:
         for meta in sorted(Path(root).rglob("run.json")):
             history = meta.parent / "evaluations.csv"
-            if not history.exists():
+            if not history.exists() or (finished_only and not _finished(meta.parent)):
                 continue
             info = json.loads(meta.read_text())
             with history.open() as handle:
@@ -71,6 +76,14 @@ def collect_runs(roots: list[str | Path]) -> list[RunResult]:
                 )
             )
     return runs
+
+
+def _finished(run_dir: Path) -> bool:
+    summary = run_dir / "summary.json"
+    if not summary.exists():
+        return False
+    record = json.loads(summary.read_text())
+    return record.get("steps", 0) >= record.get("total_steps", float("inf"))
 
 
 def summarize(runs: list[RunResult]) -> dict[tuple[str, str], dict[str, float]]:

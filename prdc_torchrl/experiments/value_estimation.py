@@ -76,7 +76,7 @@ def reproduce_value_estimation(
         for algorithm in ALGORITHMS for seed in range(seeds)
     ]
     _, minutes = timed_run(jobs, workers)
-    curves = _curves([r for r in collect_runs([out]) if r.task == task])
+    curves = _curves([r for r in collect_runs([out], finished_only=True) if r.task == task])
     _plot(curves, out / "values.png")
     lines = ["| method | step | estimated value | true value | estimate / true |", "| --- | ---: | ---: | ---: | ---: |"]
     for algorithm in ALGORITHMS:

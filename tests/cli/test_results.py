@@ -67,3 +67,14 @@ def test_curves_shade_the_seeds_range_and_say_how_many_seeds_and_steps(tmp_path)
     low, high = band.get_paths()[0].vertices[:, 1].min(), band.get_paths()[0].vertices[:, 1].max()
     assert (low, high) == (10.0, 50.0)
     assert list(axis.lines[0].get_ydata()) == [15.0, 40.0]
+
+
+def test_an_experiments_table_leaves_out_a_run_stopped_part_way(tmp_path):
+    # A PRDC seed stopped at 10k of 200k steps counted as a seed of the long-run table,
+    # its one evaluation averaged with a finished seed's ten (50.1 ± 28.1).
+    for seed, steps in enumerate([200, 10]):
+        write_run(tmp_path, seed, [float(seed)])
+        (tmp_path / f"seed_{seed}" / "summary.json").write_text(json.dumps({"steps": steps, "total_steps": 200}))
+    write_run(tmp_path, 2, [2.0])  # no summary: still running, or killed
+    assert [r.seed for r in collect_runs([tmp_path], finished_only=True)] == [0]
+    assert [r.seed for r in collect_runs([tmp_path])] == [0, 1, 2]
