@@ -93,10 +93,13 @@ class StateCandidates:
         self.stages = [(width, torch.zeros(n, dtype=torch.float64, device=keys.device)) for width in widths]
         self._thread = None
         self._stopped = False
+        #: Every row's list is in place (radii of 0 then mean repeated states only).
+        self.complete = False
         if size >= n:
             self.lists[:] = torch.arange(n, dtype=torch.int32, device=keys.device)
             for _, radius in self.stages:
                 radius.fill_(float("inf"))
+            self.complete = True
             return
         plain = states.to(torch.float64).cpu().numpy()
         self._thread = threading.Thread(
@@ -120,6 +123,7 @@ class StateCandidates:
         try:
             if cache_dir is None:
                 self._build(states, size, widths)
+                self.complete = True
                 return
             from prdc_torchrl.transforms._search.cache import ListCache
 
@@ -131,6 +135,7 @@ class StateCandidates:
                 else:
                     radii = self._build(states, size, widths)
                     cache.save(self.lists.cpu().numpy(), radii)
+                self.complete = True
                 self.cache_status = cache.status
         except _Stopped:
             pass
@@ -182,6 +187,9 @@ class StateCandidates:
         # times; nothing can be certified. Read once: the build goes on beside.
         built = self.radius[rows] > 0
         eligible = built & (queries[:, : self.obs_dim] == own_state).all(-1)
+        if self.complete and not bool(eligible.any()):
+            # Nothing to certify and no list missing (e.g. repeated states): the engine alone.
+            return engine(queries, k, None)
         distance = torch.empty(queries.shape[0], k, dtype=queries.dtype, device=queries.device)
         index = torch.empty(queries.shape[0], k, dtype=torch.int64, device=queries.device)
         unsettled = torch.ones_like(eligible)
