@@ -15,7 +15,7 @@ from torchrl.objectives.value import ValueEstimatorBase
 
 from prdc_torchrl.objectives._torchrl import detached_qvalue_params, vmap_func
 
-__all__ = ["BehaviourVAE", "TD3QValueLoss", "TwinCriticLoss", "VAEKeys", "policy_and_first_q"]
+__all__ = ["BehaviourVAE", "TD3QValueLoss", "TwinCriticLoss", "VAEKeys", "policy_and_first_q", "with_keys"]
 
 
 @dataclass
@@ -48,6 +48,17 @@ class TD3QValueLoss:
         loss, metadata = self.value_loss(tensordict)
         metadata["td_error"] = metadata["td_error"].detach()
         return loss, metadata
+
+
+def with_keys(keys, *more) -> list:
+    """``keys`` followed by those of ``more`` not among them, in a fixed order (a set's
+    order of strings changes from process to process).
+
+    Example:
+        >>> with_keys(["observation", "action"], "index", "observation")
+        ['observation', 'action', 'index']
+    """
+    return list(dict.fromkeys([*keys, *more]))
 
 
 def policy_and_first_q(loss, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:

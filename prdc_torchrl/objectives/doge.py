@@ -15,7 +15,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.objectives import TD3Loss
 
-from prdc_torchrl.objectives._common import TD3QValueLoss, policy_and_first_q
+from prdc_torchrl.objectives._common import TD3QValueLoss, policy_and_first_q, with_keys
 from prdc_torchrl.objectives._torchrl import priority_weight
 
 __all__ = ["DOGELoss"]
@@ -206,7 +206,7 @@ class DOGELoss(TD3QValueLoss, TD3Loss):
 
     def _set_in_keys(self) -> None:
         super()._set_in_keys()
-        self._in_keys = list({*self._in_keys, *map(unravel_key, self.distance_network.in_keys)})
+        self._in_keys = with_keys(self._in_keys, *map(unravel_key, self.distance_network.in_keys))
 
     def _clamped_lmbda(self) -> torch.Tensor:
         # The official code clips right after the dual step; clipping before every use

@@ -11,7 +11,7 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import TD3BCLoss
 
-from prdc_torchrl.objectives._common import policy_and_first_q
+from prdc_torchrl.objectives._common import policy_and_first_q, with_keys
 from prdc_torchrl.objectives._torchrl import priority_weight
 
 __all__ = ["NeighborSearch", "PRDCLoss", "search"]
@@ -169,7 +169,7 @@ class PRDCLoss(TD3BCLoss):
 
     def _set_in_keys(self) -> None:
         super()._set_in_keys()
-        self._in_keys = list({*self._in_keys, self.tensor_keys.observation, self.tensor_keys.index})
+        self._in_keys = with_keys(self._in_keys, self.tensor_keys.observation, self.tensor_keys.index)
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         r"""The PRDC actor loss, with only :math:`Q_1` evaluated (``TD3BCLoss``

@@ -17,7 +17,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import TD3Loss
 
 from prdc_torchrl.modules.vae import ConditionalVAE
-from prdc_torchrl.objectives._common import BehaviourVAE, TD3QValueLoss, policy_and_first_q, VAEKeys
+from prdc_torchrl.objectives._common import BehaviourVAE, TD3QValueLoss, VAEKeys, policy_and_first_q, with_keys
 from prdc_torchrl.objectives._torchrl import priority_weight
 from prdc_torchrl.objectives.functional import vae_kl, vae_terms
 
@@ -184,7 +184,7 @@ class SPOTLoss(BehaviourVAE, TD3QValueLoss, TD3Loss):
 
     def _set_in_keys(self) -> None:
         super()._set_in_keys()
-        self._in_keys = list({*self._in_keys, self.tensor_keys.observation})
+        self._in_keys = with_keys(self._in_keys, self.tensor_keys.observation)
 
     def vae_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         r"""The behaviour VAE's pretraining loss on the dataset pairs :math:`(s, a)`.
