@@ -20,8 +20,8 @@ config's) and ``-1`` (the official code's); ``torch`` (the brute-force scan, def
 engine: the tree or the scan, whichever has cost less per query lately); these five
 with ``state_candidates=0``; ``kdtree sc=K`` with ``state_candidates=K`` (16, 32);
 ``auto sc=32 (default)``, the config as it is; the same with ``kdtree_workers=-1``,
-``torch_threads=-1`` ("all cores": ``auto`` may then run the tree or the scan on
-every core when that has cost less); and ``auto sc=16``. Configurations with ``sc``
+``torch_threads=-1`` ("all cores": ``auto``'s tree and scan then run on every
+core); and ``auto sc=16``. Configurations with ``sc``
 are queried with each query's dataset row (``query(obs, act, index)``, as the PRDC
 loss does with a ``TensorDictReplayBuffer``); the build of the lists is timed.
 ``auto`` keeps one cost history per regime (in training the regime drifts over
@@ -38,7 +38,12 @@ build time, the resident-set growth (retained after build, and the peak during i
 from /proc/self/status) and the bytes of the arrays the index holds (each array
 counted once, however many parts share it).
 
-Run: ``python benchmarks/query_backends.py [--quick] [--threads N]``.
+``--memory-only N OBS ACT`` runs the memory section alone at other sizes; the
+peak is also given as a multiple of the bytes of a D4RL file's own arrays of N
+transitions (float32 observations, next observations, actions, rewards; bool
+terminals and timeouts).
+
+Run: ``python benchmarks/query_backends.py [--quick] [--threads N] [--memory-only N OBS ACT]``.
 """
 
 from __future__ import annotations
@@ -275,6 +280,12 @@ def held_arrays(t: NearestNeighborTransform) -> tuple[int, str]:
     return held, " + ".join(names)
 
 
+def d4rl_bytes(n: int, obs_dim: int, act_dim: int) -> int:
+    """Bytes of a D4RL file's own arrays for ``n`` transitions: float32 observations,
+    next observations, actions and rewards, bool terminals and timeouts."""
+    return n * ((2 * obs_dim + act_dim + 1) * 4 + 2)
+
+
 def memory_child(backend: str, n: int, obs_dim: int, act_dim: int, state_candidates: int) -> dict:
     """Builds one index in this (fresh) process and measures it."""
     data = synthetic_dataset(n, obs_dim, act_dim, seed=3)
@@ -305,6 +316,7 @@ def memory_child(backend: str, n: int, obs_dim: int, act_dim: int, state_candida
         "RSS retained MiB": (after - before) / 2**20,
         "RSS peak MiB": (peak - before) / 2**20,
         "held arrays MiB": held / 2**20,
+        "peak x D4RL arrays": (peak - before) / d4rl_bytes(n, obs_dim, act_dim),
         "held": what,
         "near query ms": median(q_t) * 1e3,
     }
@@ -318,7 +330,7 @@ def memory_section(n: int, obs_dim: int, act_dim: int, threads: int):
 
     rows = []
     for backend, state_candidates in (
-        ("kdtree", 0), ("kdtree", 16), ("torch", 0), ("auto", 16), ("auto", 32)
+        ("kdtree", 0), ("kdtree", 16), ("torch", 0), ("auto", 0), ("auto", 16), ("auto", 32)
     ):
         out = subprocess.run(
             [sys.executable, __file__, "--memory-child", backend, str(n), str(obs_dim),
@@ -335,6 +347,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="small sizes: checks that the script runs")
     add_threads_option(parser)
     parser.add_argument("--memory-child", nargs=5, help=argparse.SUPPRESS)
+    parser.add_argument("--memory-only", nargs=3, type=int, metavar=("N", "OBS", "ACT"),
+                        help="only the memory section, at N keys of obs OBS + act ACT "
+                        "(hopper-medium-expert: 2000000 11 3)")
     args = parser.parse_args(argv)
     threads = set_threads(args.threads)
     if args.memory_child:
@@ -342,6 +357,12 @@ def main(argv: list[str] | None = None) -> None:
 
         backend, n, o, a, sc = args.memory_child
         print(json.dumps(memory_child(backend, int(n), int(o), int(a), int(sc))))
+        return
+    if args.memory_only:
+        n_mem, obs_dim, act_dim = args.memory_only
+        print(machine_line())
+        print(f"index build and memory at N={n_mem}, M={obs_dim + act_dim} (obs {obs_dim} + act {act_dim})")
+        print_table(memory_section(n_mem, obs_dim, act_dim, threads))
         return
     if args.quick:
         n, n_mem, reps_kd, reps_torch, n_exact = 50_000, 100_000, 5, 3, 32

@@ -80,8 +80,8 @@ class NearestNeighborTransform(Transform):
     for rows whose state equals that row's state bit for bit; every other query
     goes to the backend. Rows whose state repeats more than :math:`K` times
     (lineworld) are never certified. The lists cost :math:`4 N K` bytes and are
-    built (or read from ``cache_dir``) in a background thread, so that training
-    starts at once; the rows built so far serve at once, the others go to the
+    built (or read from ``cache_dir``) in a background thread at the lowest CPU
+    priority, so that training starts at once and keeps its CPU; the rows built so far serve at once, the others go to the
     backend (:meth:`wait` blocks until all are built). ``benchmarks/README.md`` has
     the measured trade-off.
 
@@ -106,12 +106,11 @@ class NearestNeighborTransform(Transform):
             (``benchmarks/query_backends.py``) and ``131072`` on CUDA (not measured).
         state_candidates (int): rows listed per dataset row, at least ``k``; ``0``
             turns them off. Defaults to ``32`` (``benchmarks/query_backends.py``).
-        kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores. Under
-            ``"adaptive"``, the most it may use: it also tries one thread. Defaults to
+        kdtree_workers (int): threads of a cKDTree query, ``-1`` for all cores. Defaults to
             ``1``: the official code passes ``-1``, but scipy then starts threads at
             every call, which costs more than a search near the data.
         torch_threads (int): CPU threads of the brute-force scan, ``-1`` for all
-            cores; under ``"adaptive"`` the most it may use. The caller's
+            cores. The caller's
             ``torch.get_num_threads()`` is restored after each search. Defaults to
             ``1``.
         cache_dir (str or path, optional): a directory that keeps the state-candidate
@@ -314,12 +313,12 @@ class NearestNeighborTransform(Transform):
             )
         self._observations = observation.to(self.index_device)
         self._actions = action.to(self.index_device)
-        states = self.normalized_states(observation)
+        keys, states = self._keys(self._observations, self._actions, bool(self.state_candidates))
         if self._index is not None:
             self._index.close()
         self._index = ExactIndex(
-            self._join(states, action).to(self.index_device),
-            states.to(self.index_device),
+            keys,
+            states,
             self.beta,
             engine=self.resolved_backend(),
             k=self.k,
@@ -342,21 +341,29 @@ class NearestNeighborTransform(Transform):
         self._refresh()
         return 0 if self._actions is None else self._actions.shape[0]
 
-    def normalized_states(self, observation: torch.Tensor) -> torch.Tensor:
-        r"""Returns the float64 normalised states :math:`z(s)` of a batch."""
-        observation = observation.to(torch.float64)
-        if self.normalizer is not None:
-            loc = self.normalizer.loc.to(device=observation.device, dtype=torch.float64)
-            scale = self.normalizer.scale.to(device=observation.device, dtype=torch.float64)
-            observation = (observation - loc) / scale
-        return observation
-
     def make_keys(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         r"""Returns the float64 keys :math:`(\beta z(s)) \oplus a` of a batch."""
-        return self._join(self.normalized_states(observation), action)
+        return self._keys(observation, action, with_states=False)[0]
 
-    def _join(self, states: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return torch.cat([self.beta * states, action.to(device=states.device, dtype=torch.float64)], -1)
+    def _keys(
+        self, observation: torch.Tensor, action: torch.Tensor, with_states: bool
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The keys, and the normalised states :math:`z(s)` if ``with_states``, computed
+        in the keys' one array, so that the whole dataset's costs no other float64 copy."""
+        obs_dim = observation.shape[-1]
+        keys = torch.empty(
+            *observation.shape[:-1], obs_dim + action.shape[-1], dtype=torch.float64,
+            device=observation.device,
+        )
+        state = keys[..., :obs_dim]
+        state.copy_(observation)
+        if self.normalizer is not None:
+            state.sub_(self.normalizer.loc.to(keys))
+            state.div_(self.normalizer.scale.to(keys))
+        states = state.clone() if with_states else None
+        state.mul_(self.beta)
+        keys[..., obs_dim:].copy_(action)
+        return keys, states
 
     def wait(self) -> NearestNeighborTransform:
         """Blocks until the state-candidate lists, built in the background, are in

@@ -36,7 +36,7 @@ def test_a_second_build_reads_the_lists_and_finds_the_same_neighbours(tmp_path):
     assert torch.equal(first.query(*queries, rows)["index"], second.query(*queries, rows)["index"])
 
 
-def test_one_entry_serves_every_beta_with_radii_scaled_by_beta(tmp_path):
+def test_one_entry_serves_every_beta(tmp_path):
     data = dataset()
     build(data, tmp_path, beta=1.0)
     for beta in (0.1, 5.0, 1000.0):
@@ -44,7 +44,7 @@ def test_one_entry_serves_every_beta_with_radii_scaled_by_beta(tmp_path):
         fresh = build(data, None, beta=beta)
         assert cached.cache_status == "hit"
         for (w1, r1), (w2, r2) in zip(cached._index.candidates.stages, fresh._index.candidates.stages):
-            assert w1 == w2 and torch.allclose(r1, r2, rtol=1e-12)
+            assert w1 == w2 and torch.equal(r1, r2)
     assert len(entry_files(tmp_path)) == 1
 
 

@@ -1,5 +1,10 @@
 """NearestNeighborTransform: exactness against a float64 oracle, building, errors, state."""
 
+import os
+import subprocess
+import sys
+import threading
+
 import pytest
 import torch
 from helpers import as_td, trajectory_data, count_backend_queries
@@ -60,6 +65,22 @@ def test_kdtree_and_torch_agree_on_trajectory_data():
     a, b = kd.query(obs[::10], q_act), bf.query(obs[::10], q_act)
     assert torch.equal(a["index"], b["index"])
     torch.testing.assert_close(a["distance"], b["distance"])
+
+
+@pytest.mark.parametrize("state_candidates", [0, 16])
+def test_keys_built_in_place_are_the_formula_bit_for_bit(state_candidates):
+    # The keys are computed in place, column block by column block: a bit of difference
+    # from the formula would change which of two near-equal rows is nearest.
+    obs, act = random_data(500, 5, 3, seed=2)
+    obs = obs * 3 + 1
+    norm = dataset_normalizer(obs)
+    transform = NearestNeighborTransform(
+        beta=2.7, normalizer=norm, state_candidates=state_candidates
+    ).build(as_td(obs, act))
+    states = (obs.double() - norm.loc.double()) / norm.scale.double()
+    formula = torch.cat([2.7 * states, act.double()], -1)
+    assert torch.equal(transform._index.keys, formula)
+    assert torch.equal(transform.make_keys(obs[:7], act[:7]), formula[:7])
 
 
 def test_query_before_build_raises_naming_the_transform():
@@ -399,6 +420,65 @@ def test_a_first_query_does_not_wait_for_the_state_candidate_lists(monkeypatch):
     for got in (before, after):
         assert torch.equal(got["index"], expected["index"])
         assert torch.equal(got["distance"], expected["distance"])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread priority is Linux's")
+def test_the_list_build_runs_at_the_lowest_priority_so_it_does_not_slow_the_steps(monkeypatch):
+    # At the training's priority, the build thread took CPU from the first steps on a
+    # busy machine; at the lowest, it takes only what the training leaves.
+    from prdc_torchrl.transforms._search.state_candidates import StateCandidates
+
+    seen, real = [], StateCandidates._build
+
+    def recording(self, *args):
+        seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+        return real(self, *args)
+
+    monkeypatch.setattr(StateCandidates, "_build", recording)
+    ours = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    obs, act = trajectory_data(300, 3, 1, seed=5)
+    NearestNeighborTransform(2.0, state_candidates=8).build(as_td(obs, act)).wait()
+    assert seen == [19]
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == ours  # the caller's is kept
+
+
+EXIT_WHILE_BUILDING = """
+import sys, threading, time
+import torch
+from prdc_torchrl import NearestNeighborTransform
+from prdc_torchrl.transforms._search.state_candidates import StateCandidates, _Stopped
+
+started = threading.Event()
+
+def endless(self, *args):
+    started.set()
+    while not self._stopped:
+        time.sleep(0.01)
+    open(sys.argv[1], "w").write("stopped")
+    raise _Stopped
+
+StateCandidates._build = endless
+g = torch.Generator().manual_seed(0)
+obs, act = torch.randn(300, 3, generator=g), torch.rand(300, 1, generator=g)
+from tensordict import TensorDict
+NearestNeighborTransform(2.0, state_candidates=8).build(
+    TensorDict({"observation": obs, "action": act}, batch_size=[300])
+)
+started.wait(30)
+"""
+
+
+def test_a_process_that_ends_while_the_lists_build_stops_the_build_first(tmp_path):
+    # A run that ended while its lists were building exited 134 ("terminate called
+    # without an active exception") after its summary: the daemon thread was still in
+    # scipy or torch when the interpreter finalised.
+    marker = tmp_path / "stopped"
+    done = subprocess.run(
+        [sys.executable, "-c", EXIT_WHILE_BUILDING, str(marker)], capture_output=True, text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert marker.read_text() == "stopped"
 
 
 def test_rows_without_a_list_yet_bound_the_engine_by_their_own_key(monkeypatch):

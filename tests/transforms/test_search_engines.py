@@ -186,18 +186,6 @@ def test_adaptive_chooses_per_call_size():
     assert tree_calls.count(4) > 30 and scan_calls.count(256) > 30
 
 
-def test_adaptive_tries_every_thread_count_it_may_use():
-    index, keys = adaptive(workers=2, threads=2)
-    used = []
-    for name in ("tree", "scan"):
-        engine = getattr(index, name)
-        search = engine.search
-        engine.search = lambda q, *a, _s=search, _n=name, **kw: used.append((_n, kw)) or _s(q, *a, **kw)
-    for _ in range(6):
-        index.search(keys[:64], 1)
-    assert {("tree", 1), ("tree", 2)} <= {(n, kw.get("workers")) for n, kw in used if n == "tree"}
-
-
 # ------------------------------------------------------------------ state candidates
 def test_state_candidate_lists_built_in_blocks_equal_one_pass(monkeypatch):
     obs, act = trajectory_data(300, 3, 1, seed=7)

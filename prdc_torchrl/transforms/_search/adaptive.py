@@ -14,16 +14,15 @@ __all__ = ["AdaptiveSearch"]
 
 
 class AdaptiveSearch:
-    """The kd-tree or the brute-force scan, on one thread or on ``workers`` /
-    ``threads``, whichever has cost least per query lately (measured wall time).
+    """The kd-tree (on ``workers`` threads) or the brute-force scan (on ``threads``),
+    whichever has cost least per query lately (measured wall time).
 
     All paths are exact and agree on every tie (:mod:`~.common`), so the choice
     changes the cost, never the answer. Their costs differ by orders of magnitude
     with how far the queries lie from the data: the tree prunes near it; the scan
     costs about the same everywhere, less within a bound, since its keys are stored
     in the tree's leaf order with each chunk's bounding box and chunks farther than
-    the bound are skipped. More threads pay only for long calls (scipy starts its
-    threads at every call).
+    the bound are skipped.
 
     Costs are kept per size of call (queries in powers of two, :meth:`size_class`):
     the scan has a fixed cost per chunk, so a call of a few queries costs it nearly
@@ -50,20 +49,14 @@ class AdaptiveSearch:
         # In the tree's leaf order, so that the scan can skip chunks far from a query.
         leaf_order = torch.from_numpy(self.tree.tree.indices.astype(np.int64))
         self.scan = BruteForceSearch(keys, chunk_size, threads, leaf_order)
-        # (backend, threads) per path; an unmeasured path has cost 0 and is tried first.
-        self.paths = {"tree": (self.tree, 1), "scan": (self.scan, 1)}
-        if workers != 1:
-            self.paths[f"tree x{workers}"] = (self.tree, workers)
-        if threads != 1:
-            self.paths[f"scan x{threads}"] = (self.scan, threads)
+        # An unmeasured path has cost 0 and is tried first.
+        self.paths = {"tree": self.tree, "scan": self.scan}
         # Per size class: each path's cost per query, and calls since it was measured.
         self.cost: dict[int, dict[str, float]] = {}
         self.age: dict[int, dict[str, int]] = {}
         calibration = keys[: self._CALIBRATION]
         self.scan.search(calibration, 1)  # untimed: the first call pays for allocation
-        for name in self.paths:
-            if name.startswith("scan"):
-                self._run(name, calibration, 1, None, refresh=True)
+        self._run("scan", calibration, 1, None, refresh=True)
 
     @classmethod
     def size_class(cls, queries: int) -> int:
@@ -89,12 +82,8 @@ class AdaptiveSearch:
         return self._run(best, keys, k, bound, refresh=False)
 
     def _run(self, name, keys, k, bound, refresh):
-        backend, threads = self.paths[name]
         start = time.perf_counter()
-        if backend is self.tree:
-            result = self.tree.search(keys, k, bound, workers=threads)
-        else:
-            result = self.scan.search(keys, k, bound, threads=threads)
+        result = self.paths[name].search(keys, k, bound)
         cost, age = self._class_costs(self.size_class(keys.shape[0]))
         measured = (time.perf_counter() - start) / max(keys.shape[0], 1)
         past = cost[name]

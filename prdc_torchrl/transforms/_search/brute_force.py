@@ -55,19 +55,24 @@ class BruteForceSearch:
         self.chunk_size = max(self._BLOCK, chunk_size // self._BLOCK * self._BLOCK)
         self.threads = threads if keys.device.type == "cpu" else None
         self.rows = order
-        ordered = keys if order is None else keys[order]
-        stored = ordered.to(torch.float32)
         chunks = -(-n // self.chunk_size)
         padded = torch.zeros(chunks * self.chunk_size, width + 1, device=keys.device)
-        padded[:n, :width] = stored
-        padded[:n, width] = stored.pow(2).sum(-1)
         padded[n:, width] = self._PAD
         self.keys32 = padded.view(chunks, self.chunk_size, width + 1)
+        low = torch.empty(chunks, width, dtype=keys.dtype, device=keys.device)
+        high = torch.empty_like(low)
+        # Chunk by chunk, so that no reordered or float32 copy of all keys is made
+        # beside the stored one.
+        for chunk in range(chunks):
+            start, stop = chunk * self.chunk_size, min((chunk + 1) * self.chunk_size, n)
+            ordered = keys[start:stop] if order is None else keys[order[start:stop]]
+            stored = ordered.to(torch.float32)
+            padded[start:stop, :width] = stored
+            padded[start:stop, width] = stored.pow(2).sum(-1)
+            if order is not None:
+                low[chunk], high[chunk] = ordered.aminmax(dim=0)
         self.boxes = None
         if order is not None:
-            extremes = [c.aminmax(dim=0) for c in ordered.split(self.chunk_size)]
-            low = torch.stack([e.min for e in extremes])
-            high = torch.stack([e.max for e in extremes])
             # Rounded outwards to float32, so that the float32 boxes still contain the keys.
             low32, high32 = low.to(torch.float32), high.to(torch.float32)
             inf = torch.full_like(low32, float("inf"))
@@ -80,15 +85,13 @@ class BruteForceSearch:
         queries: torch.Tensor,
         k: int,
         bound: torch.Tensor | None = None,
-        threads: int | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The ``k`` nearest keys; ``bound``: a known upper bound on each ``k``-th
-        distance, used to skip chunks when the keys have a spatial order; ``threads``:
-        CPU threads of this call (default: the index's)."""
+        distance, used to skip chunks when the keys have a spatial order."""
         if self.threads is None:
             return self._search(queries, k, bound)
         caller_threads = torch.get_num_threads()
-        torch.set_num_threads(self.threads if threads is None else threads)
+        torch.set_num_threads(self.threads)
         try:
             return self._search(queries, k, bound)
         finally:

@@ -32,8 +32,12 @@ def _deduplicate(keys: torch.Tensor) -> tuple[torch.Tensor, _Duplicates | None]:
     # Identical rows have identical projections (summed column by column in a fixed
     # order, so whatever the batch); distinct rows rarely do. With no projection
     # repeated, no key repeats, and the full sort of the rows is skipped.
+    # Column by column, so that no temporary of the size of the keys is made.
     weights = torch.linspace(1.0, 2.0, keys.shape[1], dtype=keys.dtype, device=keys.device)
-    projection = torch.cumsum(keys * weights, -1)[..., -1].sort().values
+    projection = keys[:, 0] * weights[0]
+    for column in range(1, keys.shape[1]):
+        projection += keys[:, column] * weights[column]
+    projection = projection.sort().values
     if not bool((projection[1:] == projection[:-1]).any()):
         return keys, None
     unique, inverse = torch.unique(keys, dim=0, return_inverse=True)
@@ -66,7 +70,8 @@ class ExactIndex:
 
     Args:
         keys: ``[N, M]`` float64 keys of every dataset row, :math:`\beta z(s) \oplus a`.
-        states: ``[N, obs_dim]`` float64 normalised states :math:`z(s)` of the rows.
+        states: ``[N, obs_dim]`` float64 normalised states :math:`z(s)` of the rows,
+            for the state candidates (``None`` without them).
         beta: the weight of the state in ``keys``.
 
     Keyword Args:
@@ -74,8 +79,8 @@ class ExactIndex:
             (on the CPU, the tree or the scan per search).
         k: neighbours per query, for the state candidates' stages.
         state_candidates: rows per state-candidate list; 0 for none.
-        workers: kd-tree threads (the most, under ``"adaptive"``).
-        threads: CPU threads of the scan (the most, under ``"adaptive"``).
+        workers: kd-tree threads.
+        threads: CPU threads of the scan.
         chunk_size: keys per matrix product of the scan.
         cache_dir: where the state-candidate lists are kept between runs; ``None``
             for nowhere.
@@ -84,7 +89,7 @@ class ExactIndex:
     def __init__(
         self,
         keys: torch.Tensor,
-        states: torch.Tensor,
+        states: torch.Tensor | None,
         beta: float,
         *,
         engine: str,

@@ -41,14 +41,13 @@ class KDTreeSearch:
         queries: torch.Tensor,
         k: int,
         bound: torch.Tensor | None = None,
-        workers: int | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The ``k`` nearest key ids of each query and their distances, ``[B, k]``.
 
         ``bound``: a known upper bound on each query's ``k``-th distance, which
-        prunes the tree; ``workers``: threads of this call (default: the index's).
+        prunes the tree.
         """
-        workers = self.workers if workers is None else workers
+        workers = self.workers
         queries = queries.cpu()
         points = queries.numpy()
         wanted = min(k + 1, self.tree.n)

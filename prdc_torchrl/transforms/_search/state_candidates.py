@@ -18,8 +18,9 @@ row beyond it, each stage only for the queries the previous ones left. The rest 
 to the index's engine, told that their ``k``-th neighbour is no farther than their
 ``k``-th candidate, which prunes the tree and lets the scan skip far chunks.
 
-The lists are built in a background thread, block by block, or loaded from the
-cache there, so that training starts at once: until a row's list is in place its
+The lists are built in a background thread at the lowest CPU priority, block by
+block, or loaded from the cache there, so that training starts at once and its steps
+keep the CPU they would have without the build: until a row's list is in place its
 radii are 0 and its query goes to the engine, bounded by the row itself and the rows
 after it (distinct rows, hence a valid bound on the ``k``-th distance). Which rows
 were ready changes the cost of a search, never its answer.
@@ -27,7 +28,12 @@ were ready changes the cost of a search, never its answer.
 
 from __future__ import annotations
 
+import atexit
+import os
+import sys
 import threading
+import time
+import weakref
 
 import numpy as np
 import torch
@@ -35,6 +41,36 @@ import torch
 from prdc_torchrl.transforms._search.common import select
 
 __all__ = ["StateCandidates"]
+
+
+def _lowest_priority() -> None:
+    """Gives the calling thread the lowest CPU priority (Linux, where a thread id is a
+    process id to ``setpriority``; elsewhere nothing), so that the build takes the CPU
+    time the training leaves idle rather than the training's."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except OSError:
+        pass
+
+
+# The builds still running, stopped and waited for at exit.
+_RUNNING: weakref.WeakSet = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_running_builds(timeout: float = 60.0) -> None:
+    """Stops every build at its next block and waits for it (at most ``timeout``
+    seconds in all): a daemon thread still inside scipy or torch when the interpreter
+    finalises can abort the process ("terminate called without an active exception")
+    after a run that succeeded."""
+    running = list(_RUNNING)
+    for candidates in running:
+        candidates.stop()
+    deadline = time.monotonic() + timeout
+    for candidates in running:
+        candidates._thread.join(max(0.0, deadline - time.monotonic()))
 
 
 class _Stopped(Exception):
@@ -48,13 +84,14 @@ class StateCandidates:
     row ``i``'s (``i`` among them), nearest first. ``stages``: ``(width, radius)``
     pairs, widths 8, 16, ... up to ``K`` (halving from ``K`` while at least
     ``max(k, 8)``), ``radius[i]`` the state distance of the first row beyond the
-    first ``width`` rows of ``lists[i]`` (``inf`` when every row is listed).
+    first ``width`` rows of ``lists[i]`` (``inf`` when every row is listed), at
+    :math:`\beta = 1`: a key off those rows is at least ``beta * radius[i]`` away.
 
     Args:
         keys: ``[N, M]`` float64 keys of every dataset row, :math:`\beta z(s) \oplus a`.
         states: ``[N, obs_dim]`` float64 normalised states :math:`z(s)` of the rows: the
-            lists are built on them and the radii scaled by :math:`\beta`, so that they
-            do not depend on :math:`\beta` (and can be cached, :mod:`.cache`).
+            lists and radii are built on them, so that they do not depend on
+            :math:`\beta` (and can be cached, :mod:`.cache`). Released once built.
         beta: the weight of the state in ``keys``.
         size: ``K``, rows per list.
         k: neighbours per query.
@@ -67,7 +104,9 @@ class StateCandidates:
     # Relative float64 rounding margin of the certificate: the distances compared are
     # sums of at most a few hundred squares, each correct to about 1e-16.
     _MARGIN = 1e-12
-    _BUILD_BLOCK = 16384
+    # Rows per block: the build stops (at exit, or when the index is replaced) at the
+    # end of one.
+    _BUILD_BLOCK = 4096
     # Rows of the first stage (benchmarks/README.md, query_backends.py).
     _MIN_HEAD = 8
 
@@ -78,7 +117,8 @@ class StateCandidates:
         self.obs_dim = states.shape[-1]
         # A difference of two keys is rounded relative to the keys, not to the
         # difference: an absolute margin covers near-identical states.
-        self._slack = self._MARGIN * float(keys.abs().max())
+        low, high = keys.aminmax()
+        self._slack = self._MARGIN * max(float(high), -float(low))
         widths = [size]
         while size < n and widths[0] // 2 >= max(k, self._MIN_HEAD):
             widths.insert(0, widths[0] // 2)
@@ -106,6 +146,7 @@ class StateCandidates:
             target=self._fill, args=(plain, size, widths, cache_dir), daemon=True,
             name="prdc-state-candidates",
         )
+        _RUNNING.add(self)
         self._thread.start()
 
     def wait(self) -> None:
@@ -116,10 +157,12 @@ class StateCandidates:
             raise self.error
 
     def stop(self) -> None:
-        """Ends the build at its next block (the index is being replaced)."""
+        """Ends the build at its next block (the index is being replaced, or the
+        process ends)."""
         self._stopped = True
 
     def _fill(self, states: np.ndarray, size: int, widths: list[int], cache_dir) -> None:
+        _lowest_priority()
         try:
             if cache_dir is None:
                 self._build(states, size, widths)
@@ -133,29 +176,31 @@ class StateCandidates:
                 if found is not None:
                     self._store(0, *found)
                 else:
-                    radii = self._build(states, size, widths)
-                    cache.save(self.lists.cpu().numpy(), radii)
+                    self._build(states, size, widths)
+                    radii = torch.stack([radius for _, radius in self.stages], -1)
+                    cache.save(self.lists.cpu().numpy(), radii.cpu().numpy())
                 self.complete = True
                 self.cache_status = cache.status
         except _Stopped:
             pass
         except BaseException as error:  # noqa: BLE001 - kept for wait(); the search is exact without lists
             self.error = error
+        finally:
+            _RUNNING.discard(self)
 
     def _store(self, start: int, lists: np.ndarray, radii: np.ndarray) -> None:
-        """Rows ``start...``: their lists, then their radii (at beta 1, scaled here). A
-        row is used once its last radius is positive, so all else must be in place."""
+        """Rows ``start...``: their lists, then their radii. A row is used once its last
+        radius is positive, so all else must be in place before it."""
         stop = start + lists.shape[0]
         self.lists[start:stop] = torch.from_numpy(np.ascontiguousarray(lists, dtype=np.int32))
         for i, (_, radius) in enumerate(self.stages):
-            radius[start:stop] = torch.from_numpy(np.ascontiguousarray(radii[:, i])) * self.beta
+            radius[start:stop] = torch.from_numpy(np.ascontiguousarray(radii[:, i]))
 
-    def _build(self, states: np.ndarray, size: int, widths: list[int]) -> np.ndarray:
-        """Builds the lists into place, block by block; returns the radii at beta 1."""
+    def _build(self, states: np.ndarray, size: int, widths: list[int]) -> None:
+        """Builds the lists and radii into place, block by block."""
         from scipy.spatial import cKDTree
 
         tree = cKDTree(states)
-        radii = np.empty((states.shape[0], len(widths)))
         # In blocks, so that the float64 distances of all K + 1 neighbours of all N rows
         # never exist at once, and so that the rows built so far serve at once. One
         # worker: the training runs beside it.
@@ -164,13 +209,11 @@ class StateCandidates:
                 raise _Stopped
             block = states[start : start + self._BUILD_BLOCK]
             distance, index = tree.query(block, k=size + 1, workers=1)
-            radii[start : start + block.shape[0]] = distance[:, widths]
-            self._store(start, index[:, :size], radii[start : start + block.shape[0]])
-        return radii
+            self._store(start, index[:, :size], distance[:, widths])
 
     @property
     def radius(self) -> torch.Tensor:
-        """The state distance of the nearest row off each whole list."""
+        """The state distance of the nearest row off each whole list (at beta 1)."""
         return self.stages[-1][1]
 
     def search(self, queries: torch.Tensor, rows: torch.Tensor, k: int, engine):
@@ -206,7 +249,7 @@ class StateCandidates:
             distance[sub], index[sub] = select(queries[sub], self.keys, lists, k)
             certified = eligible[sub] & (
                 distance[sub, -1] * (1 + self._MARGIN) + self._slack
-                < radius[rows[sub]] * (1 - self._MARGIN)
+                < radius[rows[sub]] * self.beta * (1 - self._MARGIN)
             )
             unsettled[sub[certified]] = False
             searched = unsettled & eligible
