@@ -299,6 +299,10 @@ class NearestNeighborTransform(Transform):
                 f"{tuple(observation.shape)} and {tuple(action.shape)}."
             )
         for key, value in ((self.observation_key, observation), (self.action_key, action)):
+            # The extremes are NaN or infinite when any value is, and cost no temporary
+            # of the data's size (isfinite's does, several times the data's bytes).
+            if value.numel() == 0 or bool(torch.stack(value.aminmax()).isfinite().all()):
+                continue
             bad = ~torch.isfinite(value).all(-1)
             if bad.any():
                 rows = bad.nonzero().squeeze(-1)[:5].tolist()

@@ -96,12 +96,15 @@ def test_query_of_wrong_width_raises(obs_dim, act_dim):
         transform.query(torch.zeros(1, obs_dim), torch.zeros(1, act_dim))
 
 
-@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
-def test_nonfinite_dataset_raises(bad):
-    obs = torch.zeros(5, 2)
-    obs[3, 1] = bad
-    with pytest.raises(ValueError, match=r"NearestNeighborTransform: 1 dataset rows .* NaN or inf .*\[3\]"):
-        NearestNeighborTransform(beta=1.0).build(as_td(obs, torch.zeros(5, 1)))
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+@pytest.mark.parametrize("key", ["observation", "action"])
+def test_nonfinite_dataset_raises(bad, key):
+    # Checked by the data's extremes first (no temporary of the data's size): each kind
+    # of non-finite value, in either array, must still be found.
+    data = {"observation": torch.zeros(5, 2), "action": torch.zeros(5, 1)}
+    data[key][3, -1] = bad
+    with pytest.raises(ValueError, match=rf"NearestNeighborTransform: 1 dataset rows of '{key}' .* NaN or inf .*\[3\]"):
+        NearestNeighborTransform(beta=1.0).build(as_td(data["observation"], data["action"]))
 
 
 def test_nonfinite_query_raises():

@@ -29,16 +29,19 @@ class _Duplicates:
 
 
 def _deduplicate(keys: torch.Tensor) -> tuple[torch.Tensor, _Duplicates | None]:
-    # Identical rows have identical projections (summed column by column in a fixed
-    # order, so whatever the batch); distinct rows rarely do. With no projection
-    # repeated, no key repeats, and the full sort of the rows is skipped.
-    # Column by column, so that no temporary of the size of the keys is made.
+    # Identical rows have identical projections (summed column by column, elementwise,
+    # in a fixed order, so wherever the row is); distinct rows rarely do. With no
+    # projection repeated, no key repeats, and the full sort of the rows is skipped.
+    # Column by column also makes no temporary of the keys' size.
     weights = torch.linspace(1.0, 2.0, keys.shape[1], dtype=keys.dtype, device=keys.device)
     projection = keys[:, 0] * weights[0]
+    term = torch.empty_like(projection)
     for column in range(1, keys.shape[1]):
-        projection += keys[:, column] * weights[column]
-    projection = projection.sort().values
-    if not bool((projection[1:] == projection[:-1]).any()):
+        projection += torch.mul(keys[:, column], weights[column], out=term)
+    # Sorted in place by numpy: torch's sort returns a copy and the order beside it.
+    projection = projection.cpu().numpy()
+    projection.sort()
+    if not (projection[1:] == projection[:-1]).any():
         return keys, None
     unique, inverse = torch.unique(keys, dim=0, return_inverse=True)
     n, u = keys.shape[0], unique.shape[0]
