@@ -140,9 +140,12 @@ def adaptive(n=2000, **kwargs):
     return AdaptiveSearch(keys, kwargs.get("workers", 1), 256, kwargs.get("threads", 1)), keys
 
 
+# The simulated extra cost (50 ms a call) is far above a real call's on a loaded
+# machine: at 10 ms, a test suite under load (average 5 on 2 cores) saw the scan
+# chosen 5 times in 30 calls where the tree cost less.
 def test_adaptive_moves_to_the_scan_when_the_tree_costs_clearly_more():
     index, keys = adaptive()
-    tree_calls = slowed(index.tree, seconds_per_call=0.01)
+    tree_calls = slowed(index.tree, seconds_per_call=0.05)
     scan_calls = slowed(index.scan)
     queries = keys[:64] + 0.3
     expected = KDTreeSearch(keys, 1).search(queries, 1)
@@ -155,7 +158,7 @@ def test_adaptive_moves_to_the_scan_when_the_tree_costs_clearly_more():
 def test_adaptive_keeps_the_tree_while_it_costs_clearly_less():
     index, keys = adaptive()
     tree_calls = slowed(index.tree)
-    scan_calls = slowed(index.scan, seconds_per_call=0.01)
+    scan_calls = slowed(index.scan, seconds_per_call=0.05)
     for _ in range(30):
         index.search(keys[:64], 1)
     assert len(tree_calls) > 25 and len(scan_calls) < 5
