@@ -105,8 +105,8 @@ class StateCandidates:
     # sums of at most a few hundred squares, each correct to about 1e-16.
     _MARGIN = 1e-12
     # Rows per block: the build stops (at exit, or when the index is replaced) at the
-    # end of one.
-    _BUILD_BLOCK = 4096
+    # end of one, which a process ending mid-build waits for at the lowest priority.
+    _BUILD_BLOCK = 1024
     # Rows of the first stage (benchmarks/README.md, query_backends.py).
     _MIN_HEAD = 8
 
