@@ -19,8 +19,8 @@ to the index's engine, told that their ``k``-th neighbour is no farther than the
 ``k``-th candidate, which prunes the tree and lets the scan skip far chunks.
 
 The lists are built in a background thread at the lowest CPU priority, block by
-block, or loaded from the cache there, so that training starts at once and its steps
-keep the CPU they would have without the build: until a row's list is in place its
+block, or loaded from the cache there, so that training starts at once and the build
+takes the CPU time the training leaves idle: until a row's list is in place its
 radii are 0 and its query goes to the engine, bounded by the row itself and the rows
 after it (distinct rows, hence a valid bound on the ``k``-th distance). Which rows
 were ready changes the cost of a search, never its answer.
