@@ -66,16 +66,20 @@ def _columns(*values):
 
 # 0.1 rounds up in float32. At 2**25 the float32 spacing is 4: 2**25 + 1 rounds down and
 # 2**25 + 3 up, and x - 1 rounds back to x, so rounding outwards must step past it.
+# 2**25 and 2**25 + 2**-27 (float64's spacing there): their midpoint rounds to 2**25, so
+# half their spread (2**-28) does not reach the upper one.
 @pytest.mark.parametrize("obs", [
     0.1 + 1e-9 * torch.arange(300, dtype=torch.float64).unsqueeze(1).repeat(1, 3),
     _columns(2.0**25 + 1, 2.0**25 + 3, -(2.0**25) - 1),
+    (2.0**25 + 2.0**-27 * (torch.arange(300, dtype=torch.float64) % 2)).unsqueeze(1).repeat(1, 3),
 ])
 def test_scan_boxes_contain_their_keys_after_rounding_to_float32(obs):
     keys = torch.cat([obs, torch.zeros(300, 1, dtype=torch.float64)], -1)
     scan = BruteForceSearch(keys, 64, 1, torch.arange(300))
-    low, high = scan.boxes
+    centre, half = scan.boxes  # [width, chunks]
     for chunk, part in enumerate(keys.split(64)):
-        assert (low[chunk].double() <= part.amin(0)).all() and (high[chunk].double() >= part.amax(0)).all()
+        # exact in float64: each key is within a factor of 2 of its centre, or both are 0
+        assert ((part - centre[:, chunk].double()).abs() <= half[:, chunk].double()).all()
 
 
 @pytest.mark.parametrize("k", [1, 3])

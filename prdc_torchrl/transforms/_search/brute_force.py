@@ -73,12 +73,16 @@ class BruteForceSearch:
                 low[chunk], high[chunk] = ordered.aminmax(dim=0)
         self.boxes = None
         if order is not None:
-            # Rounded outwards to float32, so that the float32 boxes still contain the keys.
-            low32, high32 = low.to(torch.float32), high.to(torch.float32)
-            inf = torch.full_like(low32, float("inf"))
-            low32 = torch.where(low32.double() > low, low32.nextafter(-inf), low32)
-            high32 = torch.where(high32.double() < high, high32.nextafter(inf), high32)
-            self.boxes = (low32, high32)
+            # Each chunk's box as float32 centre and half-width, dimension first: the box
+            # test is one pass per dimension over [chunks, queries]. The half-width is the
+            # farthest bound from the rounded centre (one float64 subtraction each),
+            # rounded up to float32 and one step more, so that it covers every key.
+            centre32 = ((low + high) / 2).to(torch.float32)
+            half = torch.maximum(high - centre32.double(), centre32.double() - low)
+            half32 = half.to(torch.float32)
+            inf = torch.full_like(half32, float("inf"))
+            half32 = torch.where(half32.double() < half, half32.nextafter(inf), half32).nextafter(inf)
+            self.boxes = (centre32.T.contiguous(), half32.T.contiguous())
 
     def search(
         self,
@@ -142,22 +146,29 @@ class BruteForceSearch:
 
     def _scan_near(self, augmented, queries, bound):
         """Only the chunks whose box lies within each query's ``bound``."""
-        low, high = self.boxes
-        q32 = queries.to(torch.float32)
-        gap = (low.unsqueeze(1) - q32).clamp(min=0) + (q32 - high.unsqueeze(1)).clamp(min=0)
-        # Slack for the float32 box distance (relative and absolute, far above its error).
-        slack = 1e-5 * (1 + queries.norm(dim=-1) + self.max_norm)
+        q32 = queries.to(torch.float32).T
+        # Squared distance of each query to each chunk's box, [chunks, queries].
+        centres, halves = self.boxes
+        box_distance = torch.zeros(centres.shape[1], q32.shape[1], device=queries.device)
+        for centre, half, q in zip(centres, halves, q32):
+            gap = (centre.unsqueeze(1) - q).abs_().sub_(half.unsqueeze(1)).clamp_(min=0)
+            box_distance.addcmul_(gap, gap)
+        # Slack for the float32 box distance (relative and absolute, far above its error:
+        # a few float32 roundings of each coordinate, the half-widths' norm at most
+        # sqrt(M) times the largest key's).
+        slack = 1e-5 * (1 + queries.norm(dim=-1) + queries.shape[1] ** 0.5 * self.max_norm)
         reach = (bound * (1 + 1e-5) + slack).to(torch.float32)
-        chunk_of, owners = (gap.pow(2).sum(-1) <= reach.pow(2)).nonzero(as_tuple=True)
-        counts = torch.bincount(chunk_of, minlength=self.keys32.shape[0]).tolist()
+        chunk_of, owners = (box_distance <= reach.pow(2)).nonzero(as_tuple=True)
+        counts = torch.bincount(chunk_of, minlength=self.keys32.shape[0])
         per_chunk = self.keys32.shape[1] // self._BLOCK
         minima = torch.empty(owners.shape[0], per_chunk, device=augmented.device)
-        start = 0
-        for chunk, count in enumerate(counts):
-            if count:
-                f = torch.mm(augmented[owners[start : start + count]], self.keys32[chunk].T)
-                torch.amin(f.view(count, per_chunk, self._BLOCK), -1, out=minima[start : start + count])
-                start += count
+        # Each pair's query, gathered once and sliced per chunk (pairs come chunk by chunk).
+        paired = augmented[owners]
+        hit = counts.nonzero().squeeze(-1)
+        stops = counts.cumsum(0)[hit]
+        for chunk, start, stop in zip(hit.tolist(), (stops - counts[hit]).tolist(), stops.tolist()):
+            f = torch.mm(paired[start:stop], self.keys32[chunk].T)
+            torch.amin(f.view(stop - start, per_chunk, self._BLOCK), -1, out=minima[start:stop])
         return owners, chunk_of * per_chunk, minima
 
     def _rescore(
