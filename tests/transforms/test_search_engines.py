@@ -27,16 +27,21 @@ def test_scan_rescores_every_block_float32_cannot_rule_out():
     assert ids.tolist() == [[39 * 64]]
 
 
+@pytest.mark.parametrize("k", [1, 3])
+@pytest.mark.parametrize("stored", ["in id order", "reversed"])
 @pytest.mark.parametrize("rescore", [2**22, 64])
-def test_scan_breaks_exact_ties_by_lowest_id(rescore, monkeypatch):
+def test_scan_breaks_exact_ties_by_lowest_id(rescore, stored, k, monkeypatch):
     # 300 copies of the nearest key over 5 blocks; rescore=64 re-scores one block at a
-    # time, so the running top-k is merged across slices.
+    # time, so the running top-k is merged across slices. Stored reversed (as a leaf
+    # order may), the lowest ids come in the last slice, after a tie already kept.
     monkeypatch.setattr(BruteForceSearch, "_RESCORE", rescore)
     keys = 5 + torch.rand(1000, 3, dtype=torch.float64)
     copies = torch.randperm(1000)[:300].sort().values
     keys[copies] = 0.5
-    _, ids = BruteForceSearch(keys, 128, 1).search(torch.zeros(1, 3, dtype=torch.float64), 3)
-    assert ids.tolist() == [copies[:3].tolist()]
+    order = None if stored == "in id order" else torch.arange(999, -1, -1)
+    scan = BruteForceSearch(keys, 128, 1, order)
+    _, ids = scan.search(torch.zeros(1, 3, dtype=torch.float64), k)
+    assert ids.tolist() == [copies[:k].tolist()]
 
 
 def test_scan_resolves_planted_near_tie_that_float32_argmin_gets_wrong():

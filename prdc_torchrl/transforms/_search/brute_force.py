@@ -179,7 +179,8 @@ class BruteForceSearch:
         A running top-``k`` per query is merged with each slice of pairs by three
         stable sorts (id, distance, query): the order of :func:`~.common.select`,
         with :func:`~.common.squared_distances`, so that the scan and the tree
-        agree on every tie.
+        agree on every tie. For ``k = 1`` two per-query minima give that order's
+        first: the least distance, then the least id at it.
         """
         n, width = self.keys64.shape
         batch, device = queries.shape[0], queries.device
@@ -200,6 +201,14 @@ class BruteForceSearch:
             dist = torch.cat([best_d.view(-1), d.view(-1)])
             index = torch.cat([best_i.view(-1), rows.view(-1)])
             owner = torch.cat([best_o, owner.repeat_interleave(self._BLOCK)])
+            if k == 1:
+                least = torch.full_like(best_d.view(-1), float("inf"))
+                least = least.scatter_reduce(0, owner, dist, "amin")
+                at_least = dist == least[owner]
+                first_id = torch.full_like(best_i.view(-1), n)
+                first_id = first_id.scatter_reduce(0, owner[at_least], index[at_least], "amin")
+                best_d, best_i = least.view(batch, 1), first_id.view(batch, 1)
+                continue
             order = index.argsort(stable=True)
             order = order[dist[order].argsort(stable=True)]
             order = order[owner[order].argsort(stable=True)]
