@@ -247,6 +247,39 @@ def test_state_candidates_whole_list_settles_what_its_first_stage_cannot():
     assert calls == []
 
 
+@pytest.mark.parametrize("k", [1, 2])
+def test_state_candidates_tie_across_stages_goes_to_the_lowest_row(k):
+    # Row 15's list is rows 15, 14, ..., 0 (states (15 - i) / 64), then the far rows
+    # 16-19. Rows 12 (first stage) and 3 (second stage) tie for the query
+    # (3^2 + 16^2 = 12^2 + 11^2, in 64ths; exact in float64); every other row is 2
+    # away in action. The second stage merges the first stage's nearest with the rows
+    # it adds: it must keep row 3, the lower, for k = 1, and both in row order for 2.
+    obs = torch.cat([(15 - torch.arange(16.0)) / 64, 5.0 + torch.arange(4.0)]).unsqueeze(-1)
+    act = torch.full((20, 1), -1.0)
+    act[12], act[3] = 1.0 - 16 / 64, 1.0 - 11 / 64
+    transform = NearestNeighborTransform(
+        beta=1.0, k=k, backend="kdtree", state_candidates=16
+    ).build(as_td(obs, act)).wait()
+    assert [width for width, _ in transform._index.candidates.stages] == [8, 16]
+    assert transform._index.candidates.lists[15, :8].tolist() == list(range(15, 7, -1))
+    calls = count_backend_queries(transform)
+    got = transform.query(obs[15:16], torch.tensor([[1.0]]), torch.tensor([15]))
+    assert calls == []
+    assert got["index"].tolist() == [[3, 12][k - 1]]
+
+
+def test_state_candidates_longer_than_the_dataset_list_every_row():
+    # A dataset of 3 rows and lists of 8: the first stage was 8 wide against lists of
+    # 3 rows, and a query given its row raised.
+    obs, act = torch.tensor([[0.0], [1.0], [2.0]]), torch.tensor([[0.0], [1.0], [0.0]])
+    transform = NearestNeighborTransform(beta=1.0, state_candidates=8).build(as_td(obs, act))
+    calls = count_backend_queries(transform)
+    # Row 0: row 1 is nearer (17 against 25, squared); row 1: all three at 1, the lowest.
+    got = transform.query(obs, torch.tensor([[5.0], [0.0], [0.0]]), torch.arange(3))
+    assert got["index"].tolist() == [1, 0, 2]
+    assert calls == []
+
+
 def test_state_candidates_search_in_full_when_the_index_names_another_state():
     obs, act = trajectory_data(500, 3, 1, seed=4)
     plain, shortcut = shortcut_pair(obs, act, 8)

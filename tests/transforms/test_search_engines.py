@@ -183,6 +183,28 @@ def test_adaptive_measures_the_costlier_path_again_from_time_to_time():
     assert 0 < len(scan_calls) < 40
 
 
+def test_adaptive_measures_the_scan_on_bounded_searches_not_on_an_unbounded_calibration(monkeypatch):
+    # A search given bounds skips most of the scan's chunks; an unbounded one at build
+    # time scans them all. Timed, it made the scan look dearer than a tree that cost
+    # several times a bounded scan, and kept the tree for the first tens of calls.
+    search = BruteForceSearch.search
+
+    def unbounded_is_slow(self, queries, k, bound=None):
+        if bound is None:
+            time.sleep(0.1)
+        return search(self, queries, k, bound)
+
+    monkeypatch.setattr(BruteForceSearch, "search", unbounded_is_slow)
+    index, keys = adaptive()
+    tree_calls = slowed(index.tree, seconds_per_call=0.02)
+    scan_calls = slowed(index.scan)
+    queries = keys[:64] + 0.3
+    bound = KDTreeSearch(keys, 1).search(queries, 1)[0][:, 0] * 1.01
+    for _ in range(30):
+        index.search(queries, 1, bound)
+    assert len(tree_calls) <= 2 and len(scan_calls) >= 28
+
+
 def test_adaptive_chooses_per_call_size():
     # The scan costs per call, the tree per query: small calls go to the tree, large
     # ones to the scan.

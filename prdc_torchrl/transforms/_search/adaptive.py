@@ -27,8 +27,9 @@ class AdaptiveSearch:
     Costs are kept per size of call (queries in powers of two, :meth:`size_class`):
     the scan has a fixed cost per chunk, so a call of a few queries costs it nearly
     what a full batch does, unlike the tree. Each call takes the path whose running
-    mean cost per query in its size class is lowest; a class seen for the first time
-    starts from the nearest measured class's estimates. Another path is measured
+    mean cost per query in its size class is lowest; a path not yet measured counts
+    as free, so that the first searches measure each path on real queries, and a
+    class seen for the first time starts from the nearest measured class's estimates. Another path is measured
     again on a whole call once its estimate is ``_REFRESH`` times its cost ratio
     calls of that class old, so that a change of regime is seen while re-measuring
     wastes at most about 1/``_REFRESH`` of the search time per path. (Probing with a
@@ -39,8 +40,6 @@ class AdaptiveSearch:
     _REFRESH = 20
     # Weight of the past in the running mean of the path in use.
     _DECAY = 0.8
-    # The scan's cost is first measured at build time on a batch of dataset keys.
-    _CALIBRATION = 256
     # Calls of more queries than this share one size class.
     _LARGEST_CLASS = 8
 
@@ -54,9 +53,11 @@ class AdaptiveSearch:
         # Per size class: each path's cost per query, and calls since it was measured.
         self.cost: dict[int, dict[str, float]] = {}
         self.age: dict[int, dict[str, int]] = {}
-        calibration = keys[: self._CALIBRATION]
-        self.scan.search(calibration, 1)  # untimed: the first call pays for allocation
-        self._run("scan", calibration, 1, None, refresh=True)
+        # Untimed: a first call pays once for what later calls reuse. No timed
+        # calibration: on dataset keys, without the bounds that real searches have, it
+        # would put the scan's cost several times too high and keep the costlier tree
+        # in use early in training (benchmarks/README.md).
+        self.scan.search(keys[:1], 1)
 
     @classmethod
     def size_class(cls, queries: int) -> int:

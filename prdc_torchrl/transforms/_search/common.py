@@ -53,7 +53,13 @@ def select(
     distance = squared_distances(queries.unsqueeze(1), keys[ids])
     distance = distance.masked_fill(~valid, float("inf"))
     ids = ids.masked_fill(~valid, keys.shape[0])
-    order = ids.argsort(dim=1, stable=True)
-    order = order.gather(1, distance.gather(1, order).argsort(dim=1, stable=True))[:, :k]
-    ids = ids.gather(1, order)
-    return distance.gather(1, order).sqrt(), ids.masked_fill(ids == keys.shape[0], -1)
+    if k == 1:
+        # The order's first: the least distance, then the least id at it.
+        least = distance.amin(1, keepdim=True)
+        ids = torch.where(distance == least, ids, keys.shape[0]).amin(1, keepdim=True)
+        distance = least
+    else:
+        order = ids.argsort(dim=1, stable=True)
+        order = order.gather(1, distance.gather(1, order).argsort(dim=1, stable=True))[:, :k]
+        ids, distance = ids.gather(1, order), distance.gather(1, order)
+    return distance.sqrt(), ids.masked_fill(ids == keys.shape[0], -1)

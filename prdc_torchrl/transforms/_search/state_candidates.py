@@ -14,7 +14,8 @@ out, a key off the list is at least :math:`r_i` away:
 and when the ``k``-th nearest candidate is closer than :math:`r_i`, the candidates
 hold the exact answer. The candidates are tried in stages of growing length (8, 16,
 then 32 rows for :math:`K = 32`), each certified by the state distance of the first
-row beyond it, each stage only for the queries the previous ones left. The rest go
+row beyond it, each stage only for the queries the previous ones left, and scoring
+only the rows it adds beside the ``k`` nearest found so far. The rest go
 to the index's engine, told that their ``k``-th neighbour is no farther than their
 ``k``-th candidate, which prunes the tree and lets the scan skip far chunks.
 
@@ -119,7 +120,7 @@ class StateCandidates:
         # difference: an absolute margin covers near-identical states.
         low, high = keys.aminmax()
         self._slack = self._MARGIN * max(float(high), -float(low))
-        widths = [size]
+        widths = [min(size, n)]  # a list holds at most every row
         while size < n and widths[0] // 2 >= max(k, self._MIN_HEAD):
             widths.insert(0, widths[0] // 2)
         self.beta = float(beta)
@@ -236,25 +237,31 @@ class StateCandidates:
         distance = torch.empty(queries.shape[0], k, dtype=queries.dtype, device=queries.device)
         index = torch.empty(queries.shape[0], k, dtype=torch.int64, device=queries.device)
         unsettled = torch.ones_like(eligible)
-        searched = unsettled.clone()  # the first stage bounds every query, eligible or not
-        for width, radius in self.stages:
-            sub = searched.nonzero().squeeze(-1)
-            lists = self.lists[rows[sub], :width].long()
-            if width == self.stages[0][0]:
-                # A row not built yet is bounded by itself and the rows after it: distinct
-                # rows (consecutive transitions, nearby states).
-                n = self.keys.shape[0]
-                following = (rows[sub].unsqueeze(-1) + torch.arange(width, device=rows.device)) % n
-                lists = torch.where(built[sub].unsqueeze(-1), lists, following)
-            distance[sub], index[sub] = select(queries[sub], self.keys, lists, k)
-            certified = eligible[sub] & (
-                distance[sub, -1] * (1 + self._MARGIN) + self._slack
-                < radius[rows[sub]] * self.beta * (1 - self._MARGIN)
+        # The first stage bounds every query, eligible or not. A row not built yet is
+        # bounded by itself and the rows after it: distinct rows (consecutive
+        # transitions, nearby states).
+        n, width = self.keys.shape[0], self.stages[0][0]
+        following = (rows.unsqueeze(-1) + torch.arange(width, device=rows.device)) % n
+        lists = torch.where(built.unsqueeze(-1), self.lists[rows, :width].long(), following)
+        sub, sub_rows, sub_queries = torch.arange(queries.shape[0], device=rows.device), rows, queries
+        found_d, found_i = select(queries, self.keys, lists, k)
+        for stage, (width, radius) in enumerate(self.stages):
+            if stage:
+                # The k nearest so far and the rows this stage adds: its k nearest.
+                previous = self.stages[stage - 1][0]
+                lists = torch.cat([found_i, self.lists[sub_rows, previous:width].long()], 1)
+                found_d, found_i = select(sub_queries, self.keys, lists, k)
+            distance[sub], index[sub] = found_d, found_i
+            certified = found_d[:, -1] * (1 + self._MARGIN) + self._slack < (
+                radius[sub_rows] * self.beta * (1 - self._MARGIN)
             )
+            certified &= eligible[sub]
             unsettled[sub[certified]] = False
-            searched = unsettled & eligible
-            if not bool(searched.any()):
+            go_on = eligible[sub] & ~certified
+            if not bool(go_on.any()):
                 break
+            sub, sub_rows, sub_queries = sub[go_on], sub_rows[go_on], sub_queries[go_on]
+            found_i = found_i[go_on]
         if not bool(unsettled.any()):
             return distance, index
         missing = unsettled.nonzero().squeeze(-1)
