@@ -31,11 +31,11 @@ _ROOT = Path(__file__).resolve().parent.parent
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
-from prdc_torchrl.data import dataset_normalizer, make_replay_buffer  # noqa: E402
+from prdc_torchrl.data import dataset_normalizer, load_dataset, make_replay_buffer  # noqa: E402
 
 __all__ = [
-    "BATCH", "REGIMES", "TASK", "add_threads_option", "build", "composed", "dataset_normalizer",
-    "factory", "fake_trainer", "make_networks", "make_replay_buffer", "machine_line", "median",
+    "BATCH", "REGIMES", "TASK", "add_threads_option", "build", "composed", "dataset_file",
+    "dataset_normalizer", "factory", "fake_trainer", "make_networks", "make_replay_buffer", "machine_line", "median",
     "options", "prdc_defaults", "print_table", "regime_actions", "rss_bytes", "search_defaults",
     "set_threads", "synthetic_dataset",
 ]
@@ -100,6 +100,13 @@ def set_threads(threads: int) -> int:
 
 
 # ---------------------------------------------------------------------------- data
+def dataset_file(path: Path) -> tuple[str, TensorDict, object]:
+    """A D4RL-format file named ``<task>.hdf5``: its task, its data and their state
+    normaliser, as ``prdc-train`` makes them."""
+    data = load_dataset(str(Path(path).resolve()))
+    return Path(path).stem, data, dataset_normalizer(data["observation"])
+
+
 def synthetic_dataset(
     n: int,
     obs_dim: int = 17,

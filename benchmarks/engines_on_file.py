@@ -7,7 +7,10 @@ from one of these regimes:
 
 * ``initial``: the config's actor, freshly initialised (seed 0): the start of training;
 * ``near`` / ``mid`` / ``far``: the rows' dataset actions perturbed as in
-  ``_common.regime_actions`` (N(0, 0.1^2), N(0, 0.3^2), uniform).
+  ``_common.regime_actions`` (N(0, 0.1^2), N(0, 0.3^2), uniform);
+* ``unbounded``: the rows' own keys, searched without a bound: what a calibration on
+  dataset keys would time, against which ``auto``'s engine measures each path on
+  real searches instead.
 
 Each batch is searched by ``auto``'s two paths, the kd-tree and the scan, both under
 the bound a query has before any list is built (its own row's distance, as the lists
@@ -28,7 +31,6 @@ import _common
 import torch
 
 from prdc_torchrl import NearestNeighborTransform
-from prdc_torchrl.data import load_dataset
 
 
 def main() -> None:
@@ -38,9 +40,7 @@ def main() -> None:
     _common.add_threads_option(parser)
     args = parser.parse_args()
     _common.set_threads(args.threads)
-    task = args.file.stem
-    data = load_dataset(str(args.file.resolve()))
-    normalizer = _common.dataset_normalizer(data["observation"])
+    task, data, normalizer = _common.dataset_file(args.file)
     options = {**_common.search_defaults(task), "state_candidates": 0, "backend": "auto"}
     transform = NearestNeighborTransform(normalizer=normalizer, **options).build(data)
     index = transform._index
@@ -53,7 +53,7 @@ def main() -> None:
     print(f"{task}: {data.shape[0]} transitions, keys of width {index.keys.shape[1]}, "
           f"beta {options['beta']}, {args.reps} batches of {_common.BATCH} per regime")
     rows_out = []
-    for regime in ("initial", *_common.REGIMES):
+    for regime in ("initial", *_common.REGIMES, "unbounded"):
         times = {"tree": [], "scan": []}
         distances = []
         for _ in range(args.reps):
@@ -61,10 +61,12 @@ def main() -> None:
             if regime == "initial":
                 with torch.no_grad():
                     action = actor(data[rows].select("observation"))["action"]
+            elif regime == "unbounded":
+                action = data["action"][rows]
             else:
                 action = _common.regime_actions(data["action"][rows], regime, generator)
             queries = torch.cat([index.keys[rows, :obs_dim], action.to(torch.float64)], -1)
-            bound = (queries - index.keys[rows]).norm(dim=-1)
+            bound = None if regime == "unbounded" else (queries - index.keys[rows]).norm(dim=-1)
             answers = {}
             for name, path in (("tree", engine.tree), ("scan", engine.scan)):
                 start = time.perf_counter()

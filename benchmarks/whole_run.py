@@ -13,6 +13,10 @@ is printed beside.)
 
     python benchmarks/whole_run.py D/hopper-medium-v2.hdf5 --steps 100000 --out ~/prdc-runs/whole
 
+A second table gives PRDC's step over TD3+BC's per stretch of the runs (the first 5%
+of the steps, to 20%, to 50%, the rest): each run's median logged ``time/steps_per_s``
+(the csv logger's), leaving out the windows that hold a stop.
+
 ``--out`` keeps each run (``<out>/<task>/<algorithm>``, its ``summary.json`` and
 metrics) and the table (``<out>/whole_run.md``); a file whose two runs are already
 there is reported from ``<out>/<task>/times.json``, not rerun, so that the script
@@ -22,10 +26,12 @@ resumes after an interruption with the files it had not finished.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import shutil
 import signal
+import statistics
 import subprocess
 import time
 from pathlib import Path
@@ -110,6 +116,33 @@ def one_file(executable: str, path: Path, steps: int, slice_s: float, out: Path)
     return times
 
 
+# Stretches of a run, as fractions of its steps, over which the logged rates are compared.
+STRETCHES = (0.0, 0.05, 0.2, 0.5, 1.0)
+
+
+def stretch_ratios(out: Path, steps: int) -> list[float | None]:
+    """PRDC's step over TD3+BC's per stretch: each run's median logged ``steps_per_s``
+    over the stretch's windows, leaving out those that hold a stop (the other run's
+    turn), below 0.4 of the stretch's fastest. ``None`` where a run logged nothing."""
+    rates = {}
+    for arm in ARMS:
+        logged = sorted(out.glob(f"{arm}/logs/*/scalars/time/steps_per_s.csv"))
+        if not logged:
+            return [None] * (len(STRETCHES) - 1)
+        with logged[0].open() as f:
+            rates[arm] = [(float(step), float(rate)) for step, rate in csv.reader(f)]
+    ratios = []
+    for low, high in zip(STRETCHES, STRETCHES[1:]):
+        median = {}
+        for arm, logged in rates.items():
+            window = [rate for step, rate in logged if low * steps < step <= high * steps]
+            window = [rate for rate in window if rate >= 0.4 * max(window, default=0.0)]
+            median[arm] = statistics.median(window) if window else None
+        both = median["td3bc"] is not None and median["prdc"] is not None
+        ratios.append(median["td3bc"] / median["prdc"] if both else None)
+    return ratios
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("files", nargs="+", type=Path, help="D4RL-format files named <task>.hdf5")
@@ -132,6 +165,22 @@ def main() -> None:
             f"{prdc['wall_s'] / base['wall_s']:.3f} | {base['cpu_s']:.0f} | {prdc['cpu_s']:.0f} | "
             f"{prdc['cpu_s'] / base['cpu_s']:.3f} |"
         )
+        print(lines[-1], flush=True)
+    names = [
+        f"{low * args.steps / 1000:g}-{high * args.steps / 1000:g}k"
+        for low, high in zip(STRETCHES, STRETCHES[1:])
+    ]
+    lines += [
+        "",
+        "PRDC's step / TD3+BC's, median logged rates per stretch of steps (windows with a stop left out):",
+        "",
+        "| file | " + " | ".join(names) + " |",
+        "| --- |" + " ---: |" * len(names),
+    ]
+    for path in args.files:
+        ratios = stretch_ratios(args.out / path.stem, args.steps)
+        cells = ("-" if ratio is None else f"{ratio:.2f}" for ratio in ratios)
+        lines.append(f"| {path.stem} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
     (args.out / "whole_run.md").write_text("\n".join(lines) + "\n")
 

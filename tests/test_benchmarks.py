@@ -94,3 +94,22 @@ def test_cli_help_runs_end_to_end(benchmarks, capsys):
     out = capsys.readouterr().out
     assert "prdc-train --help" in out and "prdc-reproduce lineworld --help" in out
     assert "median s" in out
+
+
+def test_whole_run_stretch_ratios_leave_out_the_windows_that_hold_a_stop(benchmarks, tmp_path):
+    # 100 steps logged every 10: TD3+BC at 80 steps/s, PRDC at 40 to step 20 and 60
+    # after. Windows slowed to 8 or 6 by the other run's turn are most of a stretch
+    # here (TD3+BC's steps 30-40, PRDC's 60-80), so a median that kept them would be
+    # theirs.
+    whole_run = benchmarks("whole_run")
+    logs = {
+        "td3bc": {step: 8.0 if step in (30, 40) else 80.0 for step in range(10, 101, 10)},
+        "prdc": {step: 40.0 if step <= 20 else (6.0 if step in (60, 70, 80) else 60.0)
+                 for step in range(10, 101, 10)},
+    }
+    for arm, rates in logs.items():
+        folder = tmp_path / arm / "logs" / "run" / "scalars" / "time"
+        folder.mkdir(parents=True)
+        (folder / "steps_per_s.csv").write_text("".join(f"{s},{r}\n" for s, r in rates.items()))
+    # Stretches (0, 5], (5, 20], (20, 50], (50, 100]: no window in the first.
+    assert whole_run.stretch_ratios(tmp_path, 100) == [None, 2.0, 80 / 60, 80 / 60]
