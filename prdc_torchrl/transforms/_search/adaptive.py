@@ -29,10 +29,11 @@ class AdaptiveSearch:
     what a full batch does, unlike the tree. Each call takes the path whose running
     mean cost per query in its size class is lowest; a path not yet measured counts
     as free, so that the first searches measure each path on real queries, and a
-    class seen for the first time starts from the nearest measured class's estimates. Another path is measured
-    again on a whole call once its estimate is ``_REFRESH`` times its cost ratio
-    calls of that class old, so that a change of regime is seen while re-measuring
-    wastes at most about 1/``_REFRESH`` of the search time per path. (Probing with a
+    class seen for the first time starts from the nearest measured class's
+    estimates. Another path is measured again on a whole call once its estimate is
+    ``_REFRESH`` times its cost ratio calls of that class old, so that a change of
+    regime is seen while re-measuring wastes at most about 1/``_REFRESH`` of the
+    search time per path. (Probing with a
     few queries instead would mislead: the tree's cost per query is much higher on
     tiny calls; ``benchmarks/README.md``.)
     """
