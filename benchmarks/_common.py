@@ -35,9 +35,9 @@ from prdc_torchrl.data import dataset_normalizer, load_dataset, make_replay_buff
 
 __all__ = [
     "BATCH", "REGIMES", "TASK", "add_threads_option", "build", "composed", "dataset_file",
-    "dataset_normalizer", "factory", "fake_trainer", "make_networks", "make_replay_buffer", "machine_line", "median",
-    "options", "prdc_defaults", "print_table", "regime_actions", "rss_bytes", "search_defaults",
-    "set_threads", "synthetic_dataset",
+    "dataset_normalizer", "factory", "fake_trainer", "make_networks", "make_replay_buffer",
+    "machine_line", "median", "options", "perturbed_actions", "prdc_defaults", "print_table",
+    "regime_actions", "rss_bytes", "search_defaults", "set_threads", "synthetic_dataset",
 ]
 
 #: The task whose composed config gives the benchmarks' defaults (beta 2, alpha 2.5,
@@ -179,7 +179,13 @@ def regime_actions(
     if regime == "far":
         u = torch.rand(dataset_action.shape, generator=generator, device=dataset_action.device)
         return u * 2 - 1
-    sigma = {"near": 0.1, "mid": 0.3}[regime]
+    return perturbed_actions(dataset_action, {"near": 0.1, "mid": 0.3}[regime], generator)
+
+
+def perturbed_actions(
+    dataset_action: torch.Tensor, sigma: float, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """Dataset actions + N(0, sigma^2) noise, clipped to [-1, 1] (the actor's tanh range)."""
     noise = torch.randn(dataset_action.shape, generator=generator, device=dataset_action.device)
     return (dataset_action + sigma * noise).clamp(-1.0, 1.0)
 

@@ -56,13 +56,11 @@ def main() -> None:
     rows_out = []
     for sigma in args.sigma:
         times, distances = [], []
-        calls.clear()
         for batch in range(args.batches + 5):  # 5 untimed: the engine's cost history
             if batch == 5:
                 times, distances, calls[:] = [], [], []
             rows = torch.randint(0, data.shape[0], (_common.BATCH,), generator=generator)
-            noise = sigma * torch.randn(data["action"][rows].shape, generator=generator)
-            action = (data["action"][rows] + noise).clamp(-1, 1)
+            action = _common.perturbed_actions(data["action"][rows], sigma, generator)
             start = time.perf_counter()
             found = transform.query(data["observation"][rows], action, rows)
             times.append((time.perf_counter() - start) * 1000)

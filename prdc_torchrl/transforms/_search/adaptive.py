@@ -33,9 +33,8 @@ class AdaptiveSearch:
     estimates. Another path is measured again on a whole call once its estimate is
     ``_REFRESH`` times its cost ratio calls of that class old, so that a change of
     regime is seen while re-measuring wastes at most about 1/``_REFRESH`` of the
-    search time per path. (Probing with a
-    few queries instead would mislead: the tree's cost per query is much higher on
-    tiny calls; ``benchmarks/README.md``.)
+    search time per path. (Probing with a few queries instead would mislead: the
+    tree's cost per query is much higher on tiny calls; ``benchmarks/README.md``.)
     """
 
     _REFRESH = 20
